@@ -1,0 +1,49 @@
+# mbmf: one command to set up and reproduce the paper, one to set up and run the tests.
+#   make reproduce   # set up (system libs, .venv from environment.lock), then every figure and table
+#   make test        # set up, then the test suite (the command CI runs)
+# Other targets: make setup, make lint, make bench, make lock (regenerate environment.lock).
+
+PYTHON ?= python3.11
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: setup system-deps test reproduce lint lock bench clean
+
+setup: system-deps $(STAMP)
+
+# Off-screen rendering needs EGL (default) or OSMesa (fallback). Installed from Debian when
+# missing and apt-get is usable; skipped otherwise (rendering then needs them installed by hand).
+system-deps:
+	@bash scripts/system-deps.sh
+
+$(STAMP): environment.lock pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --disable-pip-version-check --require-hashes -r environment.lock
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	@touch $(STAMP)
+
+test: setup
+	$(PY) -m pytest tests
+
+reproduce: setup
+	$(PY) -m mbmf.reproduce
+
+lint: setup
+	$(VENV)/bin/ruff check mbmf tests
+	$(VENV)/bin/ruff format --check mbmf tests
+
+bench: setup
+	$(PY) -m mbmf.bench
+
+# Regenerate the lock from pyproject.toml (needs `uv`, e.g. `pip install uv`).
+lock:
+	uv pip compile pyproject.toml --extra dev --extra dask --python-version 3.11 \
+	  --generate-hashes --no-header -o environment.lock.tmp
+	( echo "# Generated from pyproject.toml by:"; \
+	  echo "#    uv pip compile pyproject.toml --extra dev --extra dask --python-version 3.11 --generate-hashes --no-header -o environment.lock"; \
+	  echo "# (see 'make lock'). Install with: pip install --require-hashes -r environment.lock"; \
+	  cat environment.lock.tmp ) > environment.lock && rm environment.lock.tmp
+
+clean:
+	rm -rf $(VENV) .pytest_cache

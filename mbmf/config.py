@@ -1,0 +1,124 @@
+"""The configuration of one trial: a frozen dataclass, one documented field per setting.
+
+Notebook parameters and command-line options map one to one onto these fields, and the
+whole configuration is stored with every result (:meth:`Config.to_dict`).
+"""
+
+from __future__ import annotations
+
+import numbers
+from dataclasses import asdict, dataclass, fields
+
+__all__ = ["Config", "METHODS", "ConfigError"]
+
+METHODS = ("mf", "mb", "mb+mf", "mbmf")
+"""The methods of the paper (Section 6.1, "Baselines details")."""
+
+
+class ConfigError(ValueError):
+    """A configuration value is invalid; the message names the field."""
+
+
+@dataclass(frozen=True)
+class Config:
+    """One trial of one method on one task.
+
+    Fields that a method does not use are normalised (``F`` to 1 unless the method is
+    MBMF, ``K`` to 0 unless it is MB+MF) so that equal trials have equal configurations.
+    """
+
+    task: str = "point-mass"
+    """Registered task name (``mbmf.task_names()``)."""
+    method: str = "mbmf"
+    """``"mf"`` (BO, constant prior), ``"mb"`` (model-based policy search), ``"mb+mf"``
+    (MB for ``K`` iterations, then BO on every cost seen) or ``"mbmf"`` (BO with the
+    model-based prior mean, Algorithm 1)."""
+    F: int = 1
+    """MBMF: refit the dynamics model and redefine ``J_L`` every ``F`` iterations."""
+    K: int = 0
+    """MB+MF: number of MB iterations before switching to BO (``0 <= K < iterations``)."""
+    iterations: int = 25
+    """Executions on the real system after the initial policies (the x axis of the paper's
+    learning curves)."""
+    n_init: int = 3
+    """Initial policies ``theta ~ N(0, I)`` (Algorithm 1, line 1), the same for every method
+    of a trial; they are not counted in ``iterations``."""
+    n_particles: int = 20
+    """Monte-Carlo particles of the model-based cost ``J_L``."""
+    direct_maxfun: int = 1000
+    """DIRECT budget (evaluations) of every policy search: the acquisition (MF, MBMF,
+    MB+MF after K) and the model-based cost (MB, MB+MF before K)."""
+    gp_max_points: int = 300
+    """Bound on the dynamics GPs' training set (farthest-point subset beyond it)."""
+    gp_restarts: int = 2
+    """Random restarts of the first dynamics-model fit (later fits warm-start)."""
+    surface_restarts: int = 2
+    """Random restarts of each response-surface fit (besides the warm start)."""
+    seed: int = 0
+    """Trial seed: fixes the initial policies, the common random numbers and all restarts."""
+
+    def __post_init__(self) -> None:
+        from mbmf.task import task_names
+
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.type == "int" or f.type is int:
+                if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+                    raise ConfigError(
+                        f"{f.name} must be an integer, got {value!r} ({type(value).__name__})"
+                    )
+                object.__setattr__(self, f.name, int(value))
+            elif not isinstance(value, str):
+                raise ConfigError(f"{f.name} must be a string, got {value!r}")
+        method = self.method.lower().replace("_", "+")
+        if method not in METHODS:
+            raise ConfigError(f"method must be one of {', '.join(METHODS)}; got {self.method!r}")
+        object.__setattr__(self, "method", method)
+        if self.task not in task_names():
+            raise ConfigError(f"task must be one of {', '.join(task_names())}; got {self.task!r}")
+        _at_least(self, "iterations", 1)
+        _at_least(self, "n_init", 1)
+        _at_least(self, "n_particles", 1)
+        _at_least(self, "direct_maxfun", 1)
+        _at_least(self, "gp_max_points", 2)
+        _at_least(self, "gp_restarts", 0)
+        _at_least(self, "surface_restarts", 0)
+        _at_least(self, "seed", 0)
+        _at_least(self, "F", 1)
+        _at_least(self, "K", 0)
+        if method == "mb+mf" and self.K >= self.iterations:
+            raise ConfigError(
+                f"K must be smaller than iterations ({self.iterations}) for mb+mf; got {self.K}"
+            )
+        if method != "mbmf":
+            object.__setattr__(self, "F", 1)
+        if method != "mb+mf":
+            object.__setattr__(self, "K", 0)
+
+    @property
+    def label(self) -> str:
+        """Human-readable method label, e.g. ``"MBMF (F=10)"``."""
+        if self.method == "mbmf":
+            return f"MBMF (F={self.F})"
+        if self.method == "mb+mf":
+            return f"MB+MF (K={self.K})"
+        return self.method.upper()
+
+    @property
+    def uses_model(self) -> bool:
+        """Whether the method learns a dynamics model."""
+        return self.method in ("mb", "mb+mf", "mbmf")
+
+    def to_dict(self) -> dict:
+        """All fields as a plain dict (stored with every result)."""
+        return asdict(self)
+
+    def replace(self, **changes) -> Config:
+        """A copy with some fields changed (validated again)."""
+        return Config(**{**self.to_dict(), **changes})
+
+
+def _at_least(cfg: Config, name: str, low: int) -> None:
+    value = getattr(cfg, name)
+    if value < low:
+        raise ConfigError(f"{name} must be at least {low}; got {value}")

@@ -1,0 +1,304 @@
+"""GP dynamics model: one GPy GP per state dimension (Section 6.2 of the paper).
+
+Each GP maps the normalised input ``z = (s_k, a_k)`` to the normalised state change
+``(s_{k+1} - s_k)_i`` with a squared-exponential ARD kernel; hyperparameters maximise the
+log marginal likelihood (ML-II) with restarts that keep the best snapshot.
+
+Prediction is done by :class:`GPPredictor`, a plain-numpy copy of the fitted posterior that
+evaluates all GPs for a whole batch of inputs with BLAS-3 operations (one GEMM for the
+squared distances and one GEMM ``k(Z, X) @ [L^{-T} | alpha]`` that yields the mean and
+the variance together). It reproduces ``GPy.core.GP.predict`` (mean and variance including the
+likelihood noise) to round-off; ``tests/test_gp_dynamics.py`` checks this.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from dataclasses import dataclass
+
+import GPy
+import numpy as np
+from scipy.linalg import solve_triangular
+
+from mbmf.models.base import FitInfo
+from mbmf.types import Transitions
+
+__all__ = ["GPDynamics", "GPPredictor", "farthest_point_subset"]
+
+log = logging.getLogger(__name__)
+
+# Bounds in normalised units (inputs z-scored, outputs standardised).
+_LENGTHSCALE_BOUNDS = (1e-2, 1e3)
+_VARIANCE_BOUNDS = (1e-4, 1e2)
+_NOISE_BOUNDS = (1e-6, 1.0)
+
+
+def farthest_point_subset(Z: np.ndarray, m: int, keep_last: int = 0) -> np.ndarray:
+    """Indices of ``m`` rows of ``Z`` chosen greedily to cover the data (k-centre).
+
+    The last ``keep_last`` rows (the newest data) are always kept; the rest are added one
+    at a time, each the point farthest from those already chosen. Deterministic.
+
+    Args:
+        Z: ``(N, D)`` inputs (already normalised).
+        m: subset size, ``m <= N``.
+        keep_last: how many of the newest rows to force into the subset.
+
+    Returns:
+        Sorted integer indices, shape ``(m,)``.
+    """
+    N = Z.shape[0]
+    if m >= N:
+        return np.arange(N)
+    keep_last = min(keep_last, m)
+    chosen = list(range(N - keep_last, N)) if keep_last else [0]
+    d2 = np.min(((Z[:, None, :] - Z[None, chosen, :]) ** 2).sum(-1), axis=1)
+    d2[chosen] = -1.0
+    while len(chosen) < m:
+        j = int(np.argmax(d2))
+        chosen.append(j)
+        d2 = np.minimum(d2, ((Z - Z[j]) ** 2).sum(-1))
+        d2[chosen] = -1.0
+    return np.sort(np.asarray(chosen))
+
+
+@dataclass(frozen=True)
+class GPPredictor:
+    """Fitted posterior of ``n_out`` independent SE-ARD GPs sharing their inputs.
+
+    Shapes: ``N`` training inputs of dimension ``D``; ``n_out`` outputs.
+    """
+
+    X: np.ndarray
+    """``(n_out, N, D)`` training inputs divided by each GP's lengthscales."""
+    Xsq: np.ndarray
+    """``(n_out, N)`` squared norms of the rows of :attr:`X`."""
+    W: np.ndarray
+    """``(n_out, N, N + 1)``: ``[L^{-T} | alpha]`` with ``L`` the Cholesky factor of
+    ``K_y = K + (noise + jitter) I`` and ``alpha = K_y^{-1} y`` (GPy's ``woodbury_chol``
+    and ``woodbury_vector``)."""
+    lengthscale: np.ndarray
+    """``(n_out, D)``."""
+    variance: np.ndarray
+    """``(n_out,)`` signal variances."""
+    noise: np.ndarray
+    """``(n_out,)`` likelihood noise variances."""
+
+    @classmethod
+    def from_gpy(cls, models: list[GPy.models.GPRegression]) -> GPPredictor:
+        """Copy the posteriors of fitted GPy models (one per output, same inputs)."""
+        Xs, Xsqs, Ws, ells, vs, ns = [], [], [], [], [], []
+        for gp in models:
+            ell = np.asarray(gp.kern.lengthscale, dtype=float) * np.ones(gp.X.shape[1])
+            L = np.asarray(gp.posterior.woodbury_chol)
+            alpha = np.asarray(gp.posterior.woodbury_vector)[:, 0]
+            Linv = solve_triangular(L, np.eye(L.shape[0]), lower=True)
+            X = np.asarray(gp.X) / ell
+            Xs.append(X)
+            Xsqs.append((X**2).sum(1))
+            Ws.append(np.concatenate([Linv.T, alpha[:, None]], axis=1))
+            ells.append(ell)
+            vs.append(float(gp.kern.variance.values[0]))
+            ns.append(float(gp.likelihood.variance.values[0]))
+        return cls(
+            np.stack(Xs), np.stack(Xsqs), np.stack(Ws), np.stack(ells), np.array(vs), np.array(ns)
+        )
+
+    @property
+    def n_out(self) -> int:
+        return int(self.X.shape[0])
+
+    def predict(self, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Predictive mean and variance (with likelihood noise) of every GP.
+
+        Args:
+            Z: ``(B, D)`` inputs in the units the GPs were trained in.
+
+        Returns:
+            ``(mean, var)``, each ``(B, n_out)``.
+        """
+        B = Z.shape[0]
+        N = self.X.shape[1]
+        mean = np.empty((B, self.n_out))
+        var = np.empty((B, self.n_out))
+        for i in range(self.n_out):
+            Zi = Z / self.lengthscale[i]
+            d2 = (Zi**2).sum(1)[:, None] + self.Xsq[i][None, :] - 2.0 * (Zi @ self.X[i].T)
+            np.maximum(d2, 0.0, out=d2)
+            Kx = np.exp(-0.5 * d2)
+            Kx *= self.variance[i]
+            G = Kx @ self.W[i]
+            mean[:, i] = G[:, N]
+            # var = k(z, z) - |L^{-1} k|^2 (+ noise for the predictive). This is the stable
+            # form; GPy computes k K_y^{-1} k^T, which agrees up to round-off of order
+            # 1e-16 * cond(K_y) * variance (visible only where var is near the noise floor).
+            G = G[:, :N]
+            var[:, i] = self.variance[i] - np.einsum("bj,bj->b", G, G) + self.noise[i]
+        np.maximum(var, 1e-12, out=var)
+        return mean, var
+
+
+class GPDynamics:
+    """One GP per state dimension predicting the state change (the paper's ``f_L``).
+
+    Args:
+        max_points: the training set is bounded by a farthest-point subset of this size
+            (the newest ``max_points // 4`` transitions always kept) once D1 grows beyond it,
+            which keeps both the ML-II fit and prediction cost bounded.
+        restarts: random restarts of the first fit (besides GPy's default start).
+        refit_restarts: random restarts of later fits, which warm-start from the previous
+            hyperparameters.
+        max_iters: optimiser iterations per restart.
+    """
+
+    def __init__(
+        self,
+        max_points: int = 300,
+        restarts: int = 2,
+        refit_restarts: int = 0,
+        max_iters: int = 200,
+    ) -> None:
+        if max_points < 2:
+            raise ValueError(f"max_points must be at least 2, got {max_points}")
+        self.max_points = int(max_points)
+        self.restarts = int(restarts)
+        self.refit_restarts = int(refit_restarts)
+        self.max_iters = int(max_iters)
+        self._params: list[np.ndarray] | None = None  # last good hyperparameters per GP
+        self.predictor: GPPredictor | None = None
+        self.models: list[GPy.models.GPRegression] = []
+        self.z_mean = self.z_std = self.y_mean = self.y_std = None
+        self.n_state = 0
+
+    # ------------------------------------------------------------------ fitting
+    def fit(self, data: Transitions, rng: np.random.Generator) -> FitInfo:
+        """ML-II fit of one GP per state dimension on ``data`` (Algorithm 1, line 4).
+
+        A fit that raises or returns a non-finite likelihood falls back to the previous
+        hyperparameters (logged); if there are none, the error propagates.
+        """
+        S, A, S1 = data.states, data.actions, data.next_states
+        if not (np.all(np.isfinite(S)) and np.all(np.isfinite(A)) and np.all(np.isfinite(S1))):
+            raise ValueError("transitions contain NaN or infinity")
+        Z = np.concatenate([S, A], axis=1)
+        dY = S1 - S
+        self.n_state = S.shape[1]
+        # Normalisation is frozen at each fit and used by the predictor.
+        self.z_mean, self.z_std = Z.mean(0), _safe_std(Z)
+        self.y_mean, self.y_std = dY.mean(0), _safe_std(dY)
+        Zn = (Z - self.z_mean) / self.z_std
+        Yn = (dY - self.y_mean) / self.y_std
+        idx = farthest_point_subset(Zn, self.max_points, keep_last=self.max_points // 4)
+        Zn, Yn = Zn[idx], Yn[idx]
+
+        first = self._params is None
+        n_restarts = self.restarts if first else self.refit_restarts
+        models, params, total_ll, fell_back = [], [], 0.0, False
+        for i in range(self.n_state):
+            gp = _make_gp(Zn, Yn[:, i : i + 1])
+            start = None if first else self._params[i]
+            try:
+                best = _optimise_with_restarts(gp, start, n_restarts, self.max_iters, rng)
+            except (np.linalg.LinAlgError, ValueError, FloatingPointError) as err:
+                best = None
+                log.warning("GP fit of output %d failed (%s)", i, err)
+            if best is None:
+                if first:
+                    raise RuntimeError(f"GP dynamics fit of output {i} failed on first fit")
+                log.warning("GP output %d: keeping the previous hyperparameters", i)
+                gp[:] = self._params[i]
+                fell_back = True
+            else:
+                gp[:] = best
+            models.append(gp)
+            params.append(gp.param_array.copy())
+            total_ll += float(gp.log_likelihood())
+        self.models = models
+        self._params = params
+        self.predictor = GPPredictor.from_gpy(models)
+        return FitInfo(n_points=len(idx), log_likelihood=total_ll, fell_back=fell_back)
+
+    # --------------------------------------------------------------- prediction
+    def normalise_inputs(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """``(B, n), (B, m) -> (B, n + m)`` inputs in the GPs' units."""
+        return (np.concatenate([states, actions], axis=-1) - self.z_mean) / self.z_std
+
+    def predict(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and variance of ``s_{k+1}`` for ``(B, n)`` states and ``(B, m)`` actions."""
+        if self.predictor is None:
+            raise RuntimeError("GPDynamics.predict called before fit")
+        mean, var = self.predictor.predict(self.normalise_inputs(states, actions))
+        return states + self.y_mean + mean * self.y_std, var * self.y_std**2
+
+    def predict_gpy(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The same as :meth:`predict` through GPy's own ``predict`` (the reference)."""
+        Zn = self.normalise_inputs(states, actions)
+        mean = np.empty((Zn.shape[0], self.n_state))
+        var = np.empty_like(mean)
+        for i, gp in enumerate(self.models):
+            mu, v = gp.predict(Zn)
+            mean[:, i], var[:, i] = mu[:, 0], v[:, 0]
+        return states + self.y_mean + mean * self.y_std, var * self.y_std**2
+
+
+def _safe_std(x: np.ndarray) -> np.ndarray:
+    s = x.std(0)
+    return np.where(s > 1e-8, s, 1.0)
+
+
+def _make_gp(Z: np.ndarray, y: np.ndarray) -> GPy.models.GPRegression:
+    kern = GPy.kern.RBF(Z.shape[1], ARD=True)
+    gp = GPy.models.GPRegression(Z, y, kern, noise_var=1e-2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        gp.kern.lengthscale.constrain_bounded(*_LENGTHSCALE_BOUNDS, warning=False)
+        gp.kern.variance.constrain_bounded(*_VARIANCE_BOUNDS, warning=False)
+        gp.likelihood.variance.constrain_bounded(*_NOISE_BOUNDS, warning=False)
+    return gp
+
+
+def _optimise_with_restarts(
+    gp: GPy.models.GPRegression,
+    start: np.ndarray | None,
+    restarts: int,
+    max_iters: int,
+    rng: np.random.Generator,
+) -> np.ndarray | None:
+    """ML-II with restarts; returns a *copy* of the best parameter vector (or None)."""
+    D = gp.X.shape[1]
+    starts = [start if start is not None else gp.param_array.copy()]
+    for _ in range(restarts):
+        p = np.concatenate(
+            [
+                [np.exp(rng.uniform(np.log(0.3), np.log(3.0)))],  # signal variance
+                np.exp(rng.uniform(np.log(0.3), np.log(10.0), size=D)),  # lengthscales
+                [np.exp(rng.uniform(np.log(1e-4), np.log(1e-1)))],  # noise
+            ]
+        )
+        starts.append(p)
+    best, best_ll = None, -np.inf
+    for p in starts:
+        try:
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                gp[:] = _clip_to_bounds(np.asarray(p, float), D)
+                gp.optimize(messages=False, max_iters=max_iters)
+            ll = float(gp.log_likelihood())
+        except (np.linalg.LinAlgError, ValueError, FloatingPointError) as err:
+            log.debug("GP restart failed: %s", err)
+            continue
+        if np.isfinite(ll) and ll > best_ll:
+            best, best_ll = gp.param_array.copy(), ll  # snapshot the values
+    return best
+
+
+def _clip_to_bounds(p: np.ndarray, D: int) -> np.ndarray:
+    lo = np.concatenate(
+        [[_VARIANCE_BOUNDS[0]], np.full(D, _LENGTHSCALE_BOUNDS[0]), [_NOISE_BOUNDS[0]]]
+    )
+    hi = np.concatenate(
+        [[_VARIANCE_BOUNDS[1]], np.full(D, _LENGTHSCALE_BOUNDS[1]), [_NOISE_BOUNDS[1]]]
+    )
+    # Stay strictly inside the bounds (the logistic transform is infinite on them).
+    return np.clip(p, lo * 1.0001, hi * 0.9999)

@@ -1,0 +1,39 @@
+"""One source of truth for where things live.
+
+Everything is found from the repository root (the parent of the ``mbmf`` package), never
+from the current directory. ``MBMF_RESULTS`` overrides the results folder (e.g. a shared
+disk on a cluster); ``MBMF_FIGURES`` the figures folder.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+__all__ = ["ROOT", "PACKAGE", "ASSETS", "notebooks_dir", "figures_dir", "results_dir"]
+
+PACKAGE = Path(__file__).resolve().parent
+"""The ``mbmf`` package folder."""
+ROOT = PACKAGE.parent
+"""The repository root (holds ``notebooks/``, ``figures/``, ``results/``)."""
+ASSETS = PACKAGE / "envs" / "assets"
+"""MuJoCo XML models shipped with the package."""
+
+
+def notebooks_dir() -> Path:
+    """The folder of the paper's notebooks."""
+    return ROOT / "notebooks"
+
+
+def figures_dir() -> Path:
+    """Where figures are written (created on demand)."""
+    path = Path(os.environ.get("MBMF_FIGURES", ROOT / "figures"))
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def results_dir() -> Path:
+    """Where trial results are stored (created on demand)."""
+    path = Path(os.environ.get("MBMF_RESULTS", ROOT / "results"))
+    path.mkdir(parents=True, exist_ok=True)
+    return path

@@ -1,0 +1,31 @@
+"""Shared fixtures. BLAS is limited to one thread: the GP matrices here are small, and
+several test processes may share the machine."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from mbmf.types import Transitions  # noqa: E402
+
+
+def toy_transitions(rng: np.random.Generator, n: int = 200) -> Transitions:
+    """A smooth 4-D system with 2 actions (double-integrator-like with a nonlinearity)."""
+    S = rng.normal(size=(n, 4))
+    A = rng.uniform(-1, 1, size=(n, 2))
+    dt = 0.1
+    S1 = S.copy()
+    S1[:, :2] += dt * S[:, 2:]
+    S1[:, 2:] += dt * (A - 0.3 * np.sin(S[:, :2]))
+    return Transitions(S, A, S1)
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(12345)

@@ -1,0 +1,107 @@
+"""GP dynamics model: fast batched prediction against GPy's own predict; fitting."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+from conftest import toy_transitions
+
+from mbmf.models import DynamicsModel, GPDynamics
+from mbmf.models.gp import farthest_point_subset
+
+
+@pytest.fixture(scope="module")
+def fitted() -> GPDynamics:
+    model = GPDynamics(max_points=150, restarts=1)
+    model.fit(toy_transitions(np.random.default_rng(0), 200), np.random.default_rng(1))
+    return model
+
+
+def test_implements_interface(fitted):
+    assert isinstance(fitted, DynamicsModel)
+
+
+def test_fast_prediction_equals_gpy(fitted):
+    rng = np.random.default_rng(2)
+    # Half near the data, half far from it (where the posterior variance is large).
+    S = rng.normal(size=(500, 4)) * np.repeat([1.5, 8.0], 250)[:, None]
+    A = rng.uniform(-1, 1, size=(500, 2))
+    mean, var = fitted.predict(S, A)
+    mean_ref, var_ref = fitted.predict_gpy(S, A)
+    np.testing.assert_allclose(mean, mean_ref, rtol=1e-6, atol=1e-12)
+    # The predictive variance is k(z,z) - k K^-1 k^T + noise: a difference of two numbers
+    # of the size of the prior variance. GPy and the fast path compute it by different (but
+    # equivalent) formulas, so they agree to round-off *relative to the prior variance*;
+    # far from the data, where the variance is large, they agree to 1e-6 relative.
+    prior_var = np.array([float(gp.kern.variance.values[0]) for gp in fitted.models])
+    scale = prior_var * fitted.y_std**2
+    np.testing.assert_allclose(var, var_ref, rtol=1e-6, atol=1e-9 * scale.max())
+    big = var_ref > 1e-3 * scale
+    assert big.sum() > 100
+    np.testing.assert_allclose(var[big], var_ref[big], rtol=1e-6)
+
+
+def test_prediction_is_accurate_on_held_out_data(fitted):
+    test = toy_transitions(np.random.default_rng(3), 100)
+    mean, var = fitted.predict(test.states, test.actions)
+    err = np.abs(mean - test.next_states)
+    assert np.median(err) < 0.01  # state changes are of size ~0.1
+    assert np.all(var > 0)
+
+
+def test_restarts_keep_best_snapshot():
+    data = toy_transitions(np.random.default_rng(4), 80)
+    one = GPDynamics(max_points=80, restarts=0)
+    many = GPDynamics(max_points=80, restarts=3)
+    ll_one = one.fit(data, np.random.default_rng(5)).log_likelihood
+    info = many.fit(data, np.random.default_rng(5))
+    # The kept parameters are the best ones found, and the model holds exactly them.
+    assert info.log_likelihood >= ll_one - 1e-6
+    assert np.isclose(sum(float(gp.log_likelihood()) for gp in many.models), info.log_likelihood)
+
+
+def test_subset_bounds_training_set_and_keeps_newest():
+    rng = np.random.default_rng(6)
+    Z = rng.normal(size=(500, 3))
+    idx = farthest_point_subset(Z, 100, keep_last=25)
+    assert idx.shape == (100,) and len(set(idx)) == 100
+    assert set(range(475, 500)) <= set(idx.tolist())
+    model = GPDynamics(max_points=60, restarts=0)
+    info = model.fit(toy_transitions(rng, 300), rng)
+    assert info.n_points == 60 and model.models[0].X.shape[0] == 60
+
+
+def test_failed_refit_falls_back_to_previous_hyperparameters(monkeypatch, caplog):
+    import mbmf.models.gp as gpmod
+
+    model = GPDynamics(max_points=80, restarts=0)
+    model.fit(toy_transitions(np.random.default_rng(7), 80), np.random.default_rng(8))
+    before = [p.copy() for p in model._params]
+
+    def broken(*args, **kwargs):
+        raise np.linalg.LinAlgError("not positive definite")
+
+    monkeypatch.setattr(gpmod, "_optimise_with_restarts", broken)
+    with caplog.at_level(logging.WARNING, logger="mbmf.models.gp"):
+        info = model.fit(toy_transitions(np.random.default_rng(9), 80), np.random.default_rng(8))
+    assert info.fell_back
+    assert "previous hyperparameters" in caplog.text
+    for p, q in zip(before, model._params, strict=True):
+        np.testing.assert_array_equal(p, q)
+
+
+def test_first_fit_failure_is_an_error(monkeypatch):
+    import mbmf.models.gp as gpmod
+
+    monkeypatch.setattr(gpmod, "_optimise_with_restarts", lambda *a, **k: None)
+    with pytest.raises(RuntimeError, match="first fit"):
+        GPDynamics().fit(toy_transitions(np.random.default_rng(0), 50), np.random.default_rng(0))
+
+
+def test_nan_transitions_rejected():
+    data = toy_transitions(np.random.default_rng(0), 50)
+    data.next_states[3, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        GPDynamics().fit(data, np.random.default_rng(0))

@@ -1,0 +1,189 @@
+"""The trial loop: all four methods on both tasks and on a user's own environment."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import mbmf
+from mbmf.config import Config, ConfigError
+from mbmf.loop import run_task, run_trial
+from mbmf.task import SimulationDivergedError, Task
+
+TINY = dict(
+    iterations=3,
+    n_init=2,
+    n_particles=4,
+    direct_maxfun=60,
+    gp_max_points=60,
+    gp_restarts=0,
+    surface_restarts=0,
+)
+
+
+class Cart(gym.Env):
+    """A 1-D cart defined only here: state (x, v), force in [-1, 1], goal x = 1."""
+
+    def __init__(self, render_mode=None, blow_up: bool = False):
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float64)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self.blow_up = blow_up
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.s = np.zeros(2)
+        return self.s.copy(), {}
+
+    def step(self, a):
+        x, v = self.s
+        v = 0.9 * v + 0.1 * float(np.clip(a[0], -1, 1))
+        self.s = np.array([x + 0.1 * v, v])
+        if self.blow_up and self.s[0] < -0.05:  # driving away from the goal diverges
+            self.s[:] = np.nan
+        cost = (self.s[0] - 1.0) ** 2
+        return self.s.copy(), -cost, False, False, {}
+
+
+def cart_task(blow_up: bool = False) -> Task:
+    return Task(
+        name="cart" + ("-nan" if blow_up else ""),
+        make_env=lambda **kw: Cart(blow_up=blow_up, **kw),
+        horizon=20,
+        start_state=np.zeros(2),
+        running_cost=lambda S: (S[..., 0] - 1.0) ** 2,
+        features=lambda S: np.concatenate(
+            [1.0 - S[..., :1], S[..., 1:], np.ones_like(S[..., :1])], -1
+        ),
+        action_low=np.array([-1.0]),
+        action_high=np.array([1.0]),
+        theta_low=-3 * np.ones(3),
+        theta_high=3 * np.ones(3),
+    )
+
+
+def check_records(result, cfg):
+    recs = result.records
+    assert len(recs) == cfg.n_init + cfg.iterations
+    assert [r.iteration for r in recs] == [0] * cfg.n_init + list(range(1, cfg.iterations + 1))
+    best = np.array([r.best_cost for r in recs])
+    assert np.all(np.isfinite(best)) and np.all(np.diff(best) <= 0)
+    np.testing.assert_allclose(best, np.minimum.accumulate([r.cost for r in recs]))
+    lo, hi = mbmf.make_task(cfg.task).theta_low, mbmf.make_task(cfg.task).theta_high
+    for r in recs:
+        assert np.all(np.asarray(r.theta) >= lo) and np.all(np.asarray(r.theta) <= hi)
+    assert result.best_costs.shape == (cfg.iterations + 1,)
+
+
+@pytest.mark.parametrize("task", ["point-mass", "arm-push"])
+@pytest.mark.parametrize(
+    "method,extra", [("mf", {}), ("mb", {}), ("mb+mf", {"K": 1}), ("mbmf", {"F": 2})]
+)
+def test_tiny_runs_on_both_tasks(task, method, extra):
+    cfg = Config(task=task, method=method, seed=3, **TINY, **extra)
+    result = run_trial(cfg)
+    check_records(result, cfg)
+    phases = [r.phase for r in result.records[cfg.n_init :]]
+    want = {"mf": ["bo"] * 3, "mb": ["mb"] * 3, "mb+mf": ["mb", "bo", "bo"], "mbmf": ["mbmf"] * 3}[
+        method
+    ]
+    assert phases == want
+    if cfg.uses_model:
+        assert result.records[cfg.n_init - 1].model_refit  # line 4: model trained on D1
+        jl = [r.model_cost for r in result.records[cfg.n_init :] if r.phase != "bo"]
+        assert np.all(np.isfinite(jl))
+    if method == "mbmf":  # F=2: refit after iteration 2 only (not after the last)
+        assert [r.model_refit for r in result.records[cfg.n_init :]] == [False, True, False]
+
+
+def test_all_methods_start_from_the_same_initial_data():
+    first = {}
+    for method in ("mf", "mb", "mbmf"):
+        r = run_trial(Config(method=method, seed=5, **TINY))
+        first[method] = [(r_.theta, r_.cost) for r_ in r.records[: TINY["n_init"]]]
+    assert first["mf"] == first["mb"] == first["mbmf"]
+
+
+def strip_times(result):
+    """Records without the timings, as dicts (np.testing.assert_equal treats NaN == NaN)."""
+    return [
+        dataclasses.asdict(
+            dataclasses.replace(r, t_model=0, t_surface=0, t_acquisition=0, t_rollout=0)
+        )
+        for r in result.records
+    ]
+
+
+def test_same_seed_same_records_and_rng_controls_outcome():
+    cfg = Config(method="mbmf", seed=7, **TINY)
+    np.testing.assert_equal(strip_times(run_trial(cfg)), strip_times(run_trial(cfg)))
+    a = run_trial(cfg, rng=np.random.default_rng(1))
+    b = run_trial(cfg, rng=np.random.default_rng(1))
+    c = run_trial(cfg, rng=np.random.default_rng(2))
+    np.testing.assert_equal(strip_times(a), strip_times(b))
+    assert [r.theta for r in a.records] != [r.theta for r in c.records]
+
+
+def test_mb_plus_mf_repeats_mb_prefix_and_can_reuse_it():
+    base = dict(TINY, iterations=4)
+    mb = run_trial(Config(method="mb", seed=2, **base))
+    mix = run_trial(Config(method="mb+mf", K=2, seed=2, **base))
+    n = base["n_init"] + 2
+    assert [r.theta for r in mix.records[:n]] == [r.theta for r in mb.records[:n]]
+    reused = run_trial(Config(method="mb+mf", K=2, seed=2, **base), prefix=mb)
+    assert [(r.theta, r.cost, r.phase) for r in reused.records] == [
+        (r.theta, r.cost, r.phase) for r in mix.records
+    ]
+    with pytest.raises(ValueError, match="same settings"):
+        run_trial(Config(method="mb+mf", K=2, seed=3, **base), prefix=mb)
+
+
+def test_users_own_environment_runs():
+    for method in ("mf", "mbmf"):
+        result = run_task(cart_task(), method=method, seed=0, **TINY)
+        assert len(result.records) == TINY["n_init"] + TINY["iterations"]
+        assert np.isfinite(result.final_cost)
+
+
+def test_diverging_simulation_is_reported_not_fed_to_gp(caplog):
+    task = cart_task(blow_up=True)
+    with pytest.raises(SimulationDivergedError) as err:
+        mbmf.rollout(task, np.array([0.0, 0.0, -1.0]))
+    assert 0 < len(err.value.partial) < task.horizon
+    assert np.all(np.isfinite(err.value.partial.next_states))
+    with caplog.at_level(logging.WARNING, logger="mbmf.loop"):
+        result = run_task(task, method="mbmf", seed=0, **dict(TINY, n_init=6, iterations=2))
+    diverged = [r for r in result.records if r.diverged]
+    assert diverged  # seed 0: some initial draws N(0, I) push the cart backwards
+    assert all(np.isnan(r.cost) for r in diverged)
+    assert "non-finite" in caplog.text
+    assert np.all(np.isfinite([r.best_cost for r in result.records]))
+
+
+@pytest.mark.parametrize(
+    "changes,field",
+    [
+        ({"F": 0}, "F"),
+        ({"K": -1}, "K"),
+        ({"method": "mb+mf", "K": 3}, "K"),
+        ({"method": "mb+mf", "K": 5}, "K"),
+        ({"task": "nope"}, "task"),
+        ({"method": "ppo"}, "method"),
+        ({"F": 2.5}, "F"),
+        ({"iterations": "10"}, "iterations"),
+        ({"direct_maxfun": 0}, "direct_maxfun"),
+        ({"n_particles": True}, "n_particles"),
+    ],
+)
+def test_bad_configuration_names_the_field(changes, field):
+    with pytest.raises(ConfigError, match=field):
+        Config(**{**TINY, **changes})
+
+
+def test_config_normalises_unused_fields_and_labels():
+    assert Config(method="mf", F=10, K=4).F == 1
+    assert Config(method="MBMF", F=10).label == "MBMF (F=10)"
+    assert Config(method="mb+mf", K=5).label == "MB+MF (K=5)"
