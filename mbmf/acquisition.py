@@ -54,5 +54,5 @@ def propose(surface: ResponseSurface, maxfun: int) -> tuple[np.ndarray, DirectRe
         return -expected_improvement(mu, sd, surface.y_best)
 
     d = surface.lower.shape[0]
-    res = minimize(neg_ei, np.zeros(d), np.ones(d), maxfun=maxfun)
+    res = minimize(neg_ei, np.zeros(d), np.ones(d), maxfun=maxfun, vol_tol=0.0)
     return surface.from_unit(res.x), res

@@ -23,6 +23,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from mbmf.acquisition import propose
 from mbmf.config import Config
@@ -128,6 +129,7 @@ def run_trial(
     prefix: TrialResult | None = None,
     model_factory: Callable[[Config], DynamicsModel] | None = None,
     progress: bool = False,
+    blas_threads: int | None = 1,
 ) -> TrialResult:
     """Run one trial of ``config.method`` (Algorithm 1 and its baselines).
 
@@ -139,10 +141,21 @@ def run_trial(
             MB+MF(K) trial reuses instead of recomputing them (identical by construction).
         model_factory: builds the dynamics model (Remark 2); default :class:`GPDynamics`.
         progress: show a progress bar over the iterations.
+        blas_threads: BLAS threads during the trial (``None``: leave as is). One thread
+            is the default: the GP matrices are small, trials run in parallel across
+            processes, and a fixed thread count keeps results bit-identical between serial
+            and parallel runs.
 
     Returns:
         The :class:`TrialResult` with one record per execution.
     """
+    if blas_threads is None:
+        return _run_trial(config, task, rng, prefix, model_factory, progress)
+    with threadpool_limits(limits=blas_threads, user_api="blas"):
+        return _run_trial(config, task, rng, prefix, model_factory, progress)
+
+
+def _run_trial(config, task, rng, prefix, model_factory, progress) -> TrialResult:
     task = task if task is not None else make_task(config.task)
     entropy = int(rng.integers(2**63)) if rng is not None else config.seed
     streams = _Streams(entropy)
@@ -252,7 +265,7 @@ def run_trial(
         if phase == "mb":
             # MB: the policy that minimises the model-based cost, found by DIRECT.
             t0 = time.perf_counter()
-            res = minimize(J_L, lo, hi, maxfun=config.direct_maxfun)
+            res = minimize(J_L, lo, hi, maxfun=config.direct_maxfun, vol_tol=0.0)
             theta_new, t_acq = res.x, time.perf_counter() - t0
         else:
             # Line 7: the response surface on D2, prior mean J_L (MBMF) or constant (MF).

@@ -26,6 +26,17 @@ __all__ = ["FixedMean", "ResponseSurface"]
 log = logging.getLogger(__name__)
 
 
+class _NoJacobianNotice(logging.Filter):
+    """paramz notes, at every step, that the bounded transform has no log-Jacobian. With a
+    prior set in the original parameter space that is what a MAP estimate wants."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "log Jacobian for transformation" not in record.getMessage()
+
+
+logging.getLogger("paramz.transformations").addFilter(_NoJacobianNotice())
+
+
 class FixedMean(GPy.core.Mapping):
     """A GPy mean function with no parameters: ``m(U) = fn(U)``.
 
@@ -59,11 +70,14 @@ class ResponseSurface:
         prior: ``(B, d) -> (B,)`` prior mean in cost units (``J_L``), or ``None`` for a
             constant prior (MF).
         ard: one lengthscale per parameter (else one shared lengthscale).
-        restarts: random restarts of the ML-II fit (best snapshot kept).
+        restarts: random restarts of the hyperparameter fit (best snapshot kept).
         max_iters: optimiser iterations per restart.
+        lengthscale_prior: MAP with a dimension-scaled log-normal prior on the lengthscale
+            (in unit-cube coordinates) instead of plain ML-II. Used identically for MF and
+            MBMF.
     """
 
-    LENGTHSCALE_BOUNDS = (0.02, 10.0)
+    LENGTHSCALE_BOUNDS = (0.02, 100.0)
     VARIANCE_BOUNDS = (1e-3, 1e2)
     NOISE_BOUNDS = (1e-6, 1.0)
 
@@ -76,7 +90,9 @@ class ResponseSurface:
         ard: bool = False,
         restarts: int = 2,
         max_iters: int = 200,
+        lengthscale_prior: bool = True,
     ) -> None:
+        self.lengthscale_prior = lengthscale_prior
         self.lower = np.asarray(lower, dtype=float)
         self.upper = np.asarray(upper, dtype=float)
         self.prior = prior
@@ -120,11 +136,18 @@ class ResponseSurface:
         Y = ((costs - self.offset) / self.scale)[:, None]
         U = self.to_unit(thetas)
         d = U.shape[1]
-        kern = GPy.kern.RBF(d, ARD=self.ard, lengthscale=0.3)
+        kern = GPy.kern.RBF(d, ARD=self.ard, lengthscale=np.sqrt(d))
         mf = FixedMean(self._prior_unit, d) if self.prior is not None else None
         gp = GPy.models.GPRegression(U, Y, kern, noise_var=1e-3, mean_function=mf)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
+            if self.lengthscale_prior:
+                # Dimension-scaled log-normal prior (Hvarfner et al., 2024): with a handful of
+                # observations in d dimensions ML-II alone drives the lengthscale to its lower
+                # bound; the prior keeps the surface able to generalise. Set before the bounds
+                # (GPy's set_prior would otherwise replace them with a positivity constraint).
+                prior = GPy.priors.LogGaussian(np.sqrt(2.0) + 0.5 * np.log(d), np.sqrt(3.0))
+                gp.kern.lengthscale.set_prior(prior, warning=False)
             gp.kern.lengthscale.constrain_bounded(*self.LENGTHSCALE_BOUNDS, warning=False)
             gp.kern.variance.constrain_bounded(*self.VARIANCE_BOUNDS, warning=False)
             gp.likelihood.variance.constrain_bounded(*self.NOISE_BOUNDS, warning=False)
@@ -137,7 +160,7 @@ class ResponseSurface:
                 np.concatenate(
                     [
                         [np.exp(rng.uniform(np.log(0.1), np.log(10.0)))],
-                        np.exp(rng.uniform(np.log(0.05), np.log(2.0), size=n_ell)),
+                        np.exp(rng.uniform(np.log(0.1), np.log(10.0), size=n_ell)),
                         [np.exp(rng.uniform(np.log(1e-5), np.log(1e-1)))],
                     ]
                 )
@@ -149,7 +172,7 @@ class ResponseSurface:
                     warnings.simplefilter("ignore")
                     gp[:] = self._inside_bounds(p, n_ell)
                     gp.optimize(messages=False, max_iters=self.max_iters)
-                ll = float(gp.log_likelihood())
+                    ll = -float(gp.objective_function())  # log posterior (up to a constant)
             except (np.linalg.LinAlgError, ValueError, FloatingPointError) as err:
                 log.debug("surface restart failed: %s", err)
                 continue
