@@ -38,10 +38,10 @@ bench: setup
 
 # Regenerate the lock from pyproject.toml (needs `uv`, e.g. `pip install uv`).
 lock:
-	uv pip compile pyproject.toml --extra dev --extra dask --python-version 3.11 \
+	uv pip compile pyproject.toml --extra dev --extra dask --extra build --python-version 3.11 \
 	  --generate-hashes --no-header -o environment.lock.tmp
 	( echo "# Generated from pyproject.toml by:"; \
-	  echo "#    uv pip compile pyproject.toml --extra dev --extra dask --python-version 3.11 --generate-hashes --no-header -o environment.lock"; \
+	  echo "#    uv pip compile pyproject.toml --extra dev --extra dask --extra build --python-version 3.11 --generate-hashes --no-header -o environment.lock"; \
 	  echo "# (see 'make lock'). Install with: pip install --require-hashes -r environment.lock"; \
 	  cat environment.lock.tmp ) > environment.lock && rm environment.lock.tmp
 
