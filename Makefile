@@ -28,6 +28,7 @@ test: setup
 
 reproduce: setup
 	$(PY) -m mbmf.reproduce
+	$(PY) -m mbmf reproduce
 
 lint: setup
 	$(VENV)/bin/ruff check mbmf tests

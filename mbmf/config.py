@@ -45,11 +45,14 @@ class Config:
     of a trial; they are not counted in ``iterations``."""
     n_particles: int = 20
     """Monte-Carlo particles of the model-based cost ``J_L``."""
-    direct_maxfun: int = 1000
+    direct_maxfun: int = 500
     """DIRECT budget (evaluations) of every policy search: the acquisition (MF, MBMF,
     MB+MF after K) and the model-based cost (MB, MB+MF before K)."""
-    gp_max_points: int = 300
-    """Bound on the dynamics GPs' training set (farthest-point subset beyond it)."""
+    gp_max_points: int = 1000
+    """Bound on the dynamics GPs' training set (farthest-point subset beyond it, the newest
+    quarter always kept)."""
+    gp_inducing: int = 100
+    """Inducing inputs of each sparse (VFE) dynamics GP; 0 for exact GPs."""
     gp_restarts: int = 2
     """Random restarts of the first dynamics-model fit (later fits warm-start)."""
     surface_restarts: int = 2
@@ -82,6 +85,7 @@ class Config:
         _at_least(self, "direct_maxfun", 1)
         _at_least(self, "gp_max_points", 2)
         _at_least(self, "gp_restarts", 0)
+        _at_least(self, "gp_inducing", 0)
         _at_least(self, "surface_restarts", 0)
         _at_least(self, "seed", 0)
         _at_least(self, "F", 1)

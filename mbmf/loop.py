@@ -164,7 +164,11 @@ def _run_trial(config, task, rng, prefix, model_factory, progress) -> TrialResul
     if model_factory is None:
 
         def model_factory(cfg: Config) -> DynamicsModel:
-            return GPDynamics(max_points=cfg.gp_max_points, restarts=cfg.gp_restarts)
+            return GPDynamics(
+                max_points=cfg.gp_max_points,
+                restarts=cfg.gp_restarts,
+                inducing=cfg.gp_inducing or None,
+            )
 
     result = TrialResult(config=config)
     D1: list[Transitions] = []  # dynamics data (s_k, a_k, s_{k+1})
@@ -253,6 +257,7 @@ def _run_trial(config, task, rng, prefix, model_factory, progress) -> TrialResul
                 model_cost=src.model_cost,
                 model_cost_se=src.model_cost_se,
                 t_acquisition=src.t_acquisition,
+                n_jl=src.n_jl,
             )
             if src.model_refit and it < K:
                 result.records[-1] = _replace(

@@ -35,11 +35,8 @@ def main() -> None:
     p.add_argument("--K", type=int, default=5)
     p.add_argument("--F", type=int, default=5)
     p.add_argument("--jobs", type=int, default=2)
-    p.add_argument("--direct-maxfun", type=int, default=1000)
-    p.add_argument("--particles", type=int, default=20)
     a = p.parse_args()
-    common = dict(task=a.task, iterations=a.iterations, direct_maxfun=a.direct_maxfun,
-                  n_particles=a.particles)
+    common = dict(task=a.task, iterations=a.iterations)  # every other setting: Config defaults
     methods = [("mf", {}), ("mb", {}), ("mb+mf", {"K": a.K}), ("mbmf", {"F": a.F})]
     cfgs = [Config(method=m, seed=s, **common, **x) for m, x in methods for s in range(a.trials)]
     t0 = time.perf_counter()

@@ -84,26 +84,50 @@ class GPPredictor:
     """``(n_out,)`` signal variances."""
     noise: np.ndarray
     """``(n_out,)`` likelihood noise variances."""
+    quadratic: bool = False
+    """``W[:, :, :N]`` holds a symmetric ``A`` with ``var = k** - k A k^T`` (sparse GPs)
+    instead of ``L^{-T}`` with ``var = k** - |k L^{-T}|^2`` (exact GPs)."""
 
     @classmethod
-    def from_gpy(cls, models: list[GPy.models.GPRegression]) -> GPPredictor:
-        """Copy the posteriors of fitted GPy models (one per output, same inputs)."""
+    def from_gpy(cls, models: list[GPy.core.GP]) -> GPPredictor:
+        """Copy the posteriors of fitted GPy models (one per output, same inputs).
+
+        Exact GPs store ``L^{-T}`` (stable square form of the variance); sparse GPs store
+        GPy's ``woodbury_inv`` on the inducing inputs (quadratic form, as GPy computes it).
+        """
         Xs, Xsqs, Ws, ells, vs, ns = [], [], [], [], [], []
+        quadratic = False
         for gp in models:
             ell = np.asarray(gp.kern.lengthscale, dtype=float) * np.ones(gp.X.shape[1])
-            L = np.asarray(gp.posterior.woodbury_chol)
             alpha = np.asarray(gp.posterior.woodbury_vector)[:, 0]
-            Linv = solve_triangular(L, np.eye(L.shape[0]), lower=True)
-            X = np.asarray(gp.X) / ell
+            if isinstance(gp, GPy.core.SparseGP):
+                quadratic = True
+                X = np.asarray(gp.Z) / ell
+                M = np.asarray(gp.posterior.woodbury_inv)
+            else:
+                L = np.asarray(gp.posterior.woodbury_chol)
+                M = solve_triangular(L, np.eye(L.shape[0]), lower=True).T
+                X = np.asarray(gp.X) / ell
             Xs.append(X)
             Xsqs.append((X**2).sum(1))
-            Ws.append(np.concatenate([Linv.T, alpha[:, None]], axis=1))
+            Ws.append(np.concatenate([M, alpha[:, None]], axis=1))
             ells.append(ell)
             vs.append(float(gp.kern.variance.values[0]))
             ns.append(float(gp.likelihood.variance.values[0]))
         return cls(
-            np.stack(Xs), np.stack(Xsqs), np.stack(Ws), np.stack(ells), np.array(vs), np.array(ns)
+            np.stack(Xs),
+            np.stack(Xsqs),
+            np.stack(Ws),
+            np.stack(ells),
+            np.array(vs),
+            np.array(ns),
+            quadratic,
         )
+
+    def __post_init__(self) -> None:
+        ones = np.ones(self.Xsq.shape + (1,))
+        logk0 = (np.log(self.variance)[:, None] - 0.5 * self.Xsq)[..., None]
+        object.__setattr__(self, "Xaug", np.concatenate([self.X, logk0, ones], axis=-1))
 
     @property
     def n_out(self) -> int:
@@ -122,20 +146,24 @@ class GPPredictor:
         N = self.X.shape[1]
         mean = np.empty((B, self.n_out))
         var = np.empty((B, self.n_out))
+        Zaug = np.empty((B, Z.shape[1] + 2))
+        Zaug[:, -2] = 1.0
         for i in range(self.n_out):
-            Zi = Z / self.lengthscale[i]
-            d2 = (Zi**2).sum(1)[:, None] + self.Xsq[i][None, :] - 2.0 * (Zi @ self.X[i].T)
-            np.maximum(d2, 0.0, out=d2)
-            Kx = np.exp(-0.5 * d2)
-            Kx *= self.variance[i]
+            # log k(z, x) = log s2 - |z|^2/2 - |x|^2/2 + z.x with z, x divided by the
+            # lengthscales: one GEMM against [x, log s2 - |x|^2/2, 1] gives it, then one exp.
+            Zi = Zaug[:, :-2]
+            np.divide(Z, self.lengthscale[i], out=Zi)
+            Zaug[:, -1] = -0.5 * np.einsum("bd,bd->b", Zi, Zi)
+            Kx = Zaug @ self.Xaug[i].T
+            np.exp(Kx, out=Kx)
             G = Kx @ self.W[i]
             mean[:, i] = G[:, N]
             # var = k(z, z) - |L^{-1} k|^2 (+ noise for the predictive). This is the stable
             # form; GPy computes k K_y^{-1} k^T, which agrees up to round-off of order
             # 1e-16 * cond(K_y) * variance (visible only where var is near the noise floor).
-            G = G[:, :N]
-            var[:, i] = self.variance[i] - np.einsum("bj,bj->b", G, G) + self.noise[i]
-        np.maximum(var, 1e-12, out=var)
+            quad = np.einsum("bj,bj->b", G[:, :N], Kx if self.quadratic else G[:, :N])
+            # Latent variance clipped as GPy does (at 1e-15), then the likelihood noise.
+            var[:, i] = np.maximum(self.variance[i] - quad, 1e-15) + self.noise[i]
         return mean, var
 
 
@@ -149,7 +177,12 @@ class GPDynamics:
         restarts: random restarts of the first fit (besides GPy's default start).
         refit_restarts: random restarts of later fits, which warm-start from the previous
             hyperparameters.
-        max_iters: optimiser iterations per restart.
+        max_iters: optimiser iterations per restart of the first fit.
+        refit_max_iters: optimiser iterations of later (warm-started) fits.
+        inducing: if given, each GP is a sparse variational GP (VFE; Titsias, 2009) with
+            this many inducing inputs, fixed at a farthest-point subset of the training
+            inputs; fit and prediction then cost ``O(N M^2)`` and ``O(M^2)`` per point
+            instead of ``O(N^3)`` and ``O(N^2)``.
     """
 
     def __init__(
@@ -158,13 +191,19 @@ class GPDynamics:
         restarts: int = 2,
         refit_restarts: int = 0,
         max_iters: int = 200,
+        inducing: int | None = None,
+        refit_max_iters: int = 50,
     ) -> None:
         if max_points < 2:
             raise ValueError(f"max_points must be at least 2, got {max_points}")
+        if inducing is not None and inducing < 2:
+            raise ValueError(f"inducing must be at least 2, got {inducing}")
+        self.inducing = None if inducing is None else int(inducing)
         self.max_points = int(max_points)
         self.restarts = int(restarts)
         self.refit_restarts = int(refit_restarts)
         self.max_iters = int(max_iters)
+        self.refit_max_iters = int(refit_max_iters)
         self._params: list[np.ndarray] | None = None  # last good hyperparameters per GP
         self.predictor: GPPredictor | None = None
         self.models: list[GPy.models.GPRegression] = []
@@ -196,10 +235,11 @@ class GPDynamics:
         n_restarts = self.restarts if first else self.refit_restarts
         models, params, total_ll, fell_back = [], [], 0.0, False
         for i in range(self.n_state):
-            gp = _make_gp(Zn, Yn[:, i : i + 1])
+            gp = _make_gp(Zn, Yn[:, i : i + 1], self.inducing)
             start = None if first else self._params[i]
             try:
-                best = _optimise_with_restarts(gp, start, n_restarts, self.max_iters, rng)
+                iters = self.max_iters if first else self.refit_max_iters
+                best = _optimise_with_restarts(gp, start, n_restarts, iters, rng)
             except (np.linalg.LinAlgError, ValueError, FloatingPointError) as err:
                 best = None
                 log.warning("GP fit of output %d failed (%s)", i, err)
@@ -207,13 +247,13 @@ class GPDynamics:
                 if first:
                     raise RuntimeError(f"GP dynamics fit of output {i} failed on first fit")
                 log.warning("GP output %d: keeping the previous hyperparameters", i)
-                gp[:] = self._params[i]
+                _set_hyp(gp, self._params[i])
                 fell_back = True
             else:
-                gp[:] = best
+                _set_hyp(gp, best)
             models.append(gp)
-            params.append(gp.param_array.copy())
-            total_ll += float(gp.log_likelihood())
+            params.append(_get_hyp(gp))
+            total_ll += float(np.asarray(gp.log_likelihood()).ravel()[0])
         self.models = models
         self._params = params
         self.predictor = GPPredictor.from_gpy(models)
@@ -247,9 +287,18 @@ def _safe_std(x: np.ndarray) -> np.ndarray:
     return np.where(s > 1e-8, s, 1.0)
 
 
-def _make_gp(Z: np.ndarray, y: np.ndarray) -> GPy.models.GPRegression:
+def _make_gp(Z: np.ndarray, y: np.ndarray, inducing: int | None = None) -> GPy.core.GP:
+    """An SE-ARD GP on ``Z`` (``(N, D)``) and ``y`` (``(N, 1)``); sparse (variational
+    DTC, Titsias 2009) with ``inducing`` fixed inducing inputs chosen by farthest-point
+    selection from ``Z`` when given."""
     kern = GPy.kern.RBF(Z.shape[1], ARD=True)
-    gp = GPy.models.GPRegression(Z, y, kern, noise_var=1e-2)
+    if inducing is not None and inducing < Z.shape[0]:
+        Zind = Z[farthest_point_subset(Z, inducing)].copy()
+        gp = GPy.models.SparseGPRegression(Z, y, kern, Z=Zind)
+        gp.inducing_inputs.fix(warning=False)
+        gp.likelihood.variance[:] = 1e-2
+    else:
+        gp = GPy.models.GPRegression(Z, y, kern, noise_var=1e-2)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         gp.kern.lengthscale.constrain_bounded(*_LENGTHSCALE_BOUNDS, warning=False)
@@ -258,16 +307,30 @@ def _make_gp(Z: np.ndarray, y: np.ndarray) -> GPy.models.GPRegression:
     return gp
 
 
+def _get_hyp(gp: GPy.core.GP) -> np.ndarray:
+    """Hyperparameter values ``[signal variance, lengthscales (D), noise]`` (a copy)."""
+    return np.concatenate(
+        [gp.kern.variance.values, gp.kern.lengthscale.values, gp.likelihood.variance.values]
+    ).astype(float)
+
+
+def _set_hyp(gp: GPy.core.GP, h: np.ndarray) -> None:
+    D = gp.kern.lengthscale.size
+    gp.kern.variance[:] = h[0]
+    gp.kern.lengthscale[:] = h[1 : 1 + D]
+    gp.likelihood.variance[:] = h[1 + D]
+
+
 def _optimise_with_restarts(
-    gp: GPy.models.GPRegression,
+    gp: GPy.core.GP,
     start: np.ndarray | None,
     restarts: int,
     max_iters: int,
     rng: np.random.Generator,
 ) -> np.ndarray | None:
-    """ML-II with restarts; returns a *copy* of the best parameter vector (or None)."""
-    D = gp.X.shape[1]
-    starts = [start if start is not None else gp.param_array.copy()]
+    """ML-II with restarts; returns a *copy* of the best hyperparameters (or None)."""
+    D = gp.kern.lengthscale.size
+    starts = [start if start is not None else _get_hyp(gp)]
     for _ in range(restarts):
         p = np.concatenate(
             [
@@ -282,14 +345,14 @@ def _optimise_with_restarts(
         try:
             with np.errstate(all="ignore"), warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                gp[:] = _clip_to_bounds(np.asarray(p, float), D)
+                _set_hyp(gp, _clip_to_bounds(np.asarray(p, float), D))
                 gp.optimize(messages=False, max_iters=max_iters)
-            ll = float(gp.log_likelihood())
+            ll = float(np.asarray(gp.log_likelihood()).ravel()[0])
         except (np.linalg.LinAlgError, ValueError, FloatingPointError) as err:
             log.debug("GP restart failed: %s", err)
             continue
         if np.isfinite(ll) and ll > best_ll:
-            best, best_ll = gp.param_array.copy(), ll  # snapshot the values
+            best, best_ll = _get_hyp(gp), ll  # snapshot the values, not a reference
     return best
 
 

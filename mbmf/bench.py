@@ -1,0 +1,328 @@
+"""Side-by-side benchmark of the hot path: ``python -m mbmf.bench [--quick] [--json FILE]``.
+
+Everything is measured in one run, so that a shared, noisy machine affects both sides of a
+comparison alike:
+
+* ``J_L(theta)`` of the package (batched over policies and particles) against the
+  straightforward reference (GPy ``predict`` for each GP at each step, one policy at a time),
+  same model, same particles, same noise draws; their agreement and the speed-up;
+* the floating-point rate of the hot path against this machine's own GEMM rate (one BLAS
+  thread, as the trials run);
+* the wall time of one MBMF and one MB iteration at the package's default (paper-scale)
+  settings, on both tasks, broken down into model fit, surface fit and acquisition;
+* how ``J_L``'s cost grows with the dynamics data set (100 to 3000 transitions) and the
+  number of particles, with the fitted power law, for exact and sparse GPs, and the accuracy
+  of the sparse model against the exact one.
+
+``--quick`` shrinks every size so the whole run takes about a minute.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_info, threadpool_limits
+
+import mbmf
+from mbmf.config import Config
+from mbmf.loop import run_trial
+from mbmf.model_cost import ModelCost, draw_common_noise, reference_model_cost
+from mbmf.models import GPDynamics
+from mbmf.paths import figures_dir
+from mbmf.task import Task, make_task, rollout
+from mbmf.types import Transitions
+
+__all__ = ["main", "run_benchmark"]
+
+
+def _timeit(fn, min_time: float = 0.3, max_reps: int = 50) -> float:
+    """Best-of-repeats wall time of ``fn()`` in seconds (one warm-up call)."""
+    fn()
+    best, total, reps = np.inf, 0.0, 0
+    while total < min_time and reps < max_reps:
+        t0 = time.perf_counter()
+        fn()
+        dt = time.perf_counter() - t0
+        best, total, reps = min(best, dt), total + dt, reps + 1
+    return best
+
+
+def gemm_gflops(n: int = 2000) -> float:
+    """Achieved fp64 GEMM rate (GFLOP/s) of ``n x n`` matrices with the current BLAS threads."""
+    rng = np.random.default_rng(0)
+    a, b = rng.standard_normal((n, n)), rng.standard_normal((n, n))
+    return 2.0 * n**3 / _timeit(lambda: a @ b, min_time=1.0, max_reps=10) / 1e9
+
+
+def collect(task: Task, n_transitions: int, seed: int = 0) -> Transitions:
+    """Transitions from random policies ``theta ~ N(0, I)`` on the real system."""
+    rng = np.random.default_rng(seed)
+    n_roll = int(np.ceil(n_transitions / task.horizon))
+    parts = [rollout(task, th).transitions() for th in task.sample_theta(rng, n_roll)]
+    data = Transitions.concatenate(parts)
+    return Transitions(*(x[:n_transitions] for x in (data.states, data.actions, data.next_states)))
+
+
+def predictor_flops(model: GPDynamics, rows: int) -> float:
+    """Floating-point operations of one batched prediction of ``rows`` inputs (GEMMs only)."""
+    p = model.predictor
+    n_out, N, D = p.X.shape
+    per_gp = 2.0 * rows * N * (D + 2) + 2.0 * rows * N * (N + 1) + 2.0 * rows * N
+    return n_out * per_gp
+
+
+def bench_jl(task: Task, model: GPDynamics, n_particles: int, batch: int, n_ref: int) -> dict:
+    """Fast ``J_L`` against the GPy reference on the same model and noise."""
+    noise = draw_common_noise(np.random.default_rng(1), task.horizon, n_particles, task.state_dim)
+    thetas = task.sample_theta(np.random.default_rng(2), batch)
+    fast = ModelCost(task, model, noise, cache=False)
+    t_fast = _timeit(lambda: fast(thetas), min_time=0.5, max_reps=5) / batch
+    values = fast(thetas)
+    t0 = time.perf_counter()
+    ref = np.array([reference_model_cost(task, model, noise, th)[0] for th in thetas[:n_ref]])
+    t_ref = (time.perf_counter() - t0) / n_ref
+    rows = batch * n_particles
+    flops = task.horizon * predictor_flops(model, rows) / batch
+    return {
+        "n_points": int(model.predictor.X.shape[1]),
+        "n_particles": n_particles,
+        "batch": batch,
+        "jl_fast_ms": 1e3 * t_fast,
+        "jl_reference_ms": 1e3 * t_ref,
+        "jl_speedup_vs_gpy": t_ref / t_fast,
+        "max_rel_diff": float(np.max(np.abs(values[:n_ref] - ref) / np.abs(ref))),
+        "hot_path_gflops": flops / t_fast / 1e9,
+    }
+
+
+def bench_iterations(task_name: str, iterations: int, seed: int = 0) -> dict:
+    """Per-iteration wall time of MBMF (F=1) and MB at the default settings."""
+    out = {}
+    for method in ("mbmf", "mb"):
+        cfg = Config(task=task_name, method=method, F=1, iterations=iterations, seed=seed)
+        res = run_trial(cfg)
+        its = [r for r in res.records if r.iteration > 0]
+        parts = {
+            k: float(np.mean([getattr(r, k) for r in its]))
+            for k in ("t_model", "t_surface", "t_acquisition", "t_rollout")
+        }
+        parts["total"] = float(sum(parts.values()))
+        parts["n_jl"] = float(np.mean([r.n_jl for r in its]))
+        out[method] = parts
+    return out
+
+
+def bench_scaling(task: Task, sizes: list[int], particles: list[int], inducing: int) -> dict:
+    """``J_L`` time per policy against data-set size and particle count, with power laws."""
+    data = collect(task, max(sizes), seed=3)
+    rows = []
+    for kind, ind in (("exact", None), ("sparse", inducing)):
+        for n in sizes:
+            sub = Transitions(data.states[:n], data.actions[:n], data.next_states[:n])
+            model = GPDynamics(max_points=n, restarts=0, max_iters=0, inducing=ind)
+            model.fit(sub, np.random.default_rng(0))  # cost does not depend on the values
+            for p in particles if n == sizes[len(sizes) // 2] else [particles[-2]]:
+                batch = max(1, 2048 // p)
+                noise = draw_common_noise(np.random.default_rng(1), task.horizon, p, task.state_dim)
+                thetas = task.sample_theta(np.random.default_rng(2), batch)
+                jl = ModelCost(task, model, noise, cache=False)
+                t = _timeit(lambda jl=jl, thetas=thetas: jl(thetas), 0.2, 3) / batch
+                rows.append({"model": kind, "n_transitions": n, "n_particles": p, "jl_ms": 1e3 * t})
+    laws = {}
+    for kind in ("exact", "sparse"):
+        pn = [r for r in rows if r["model"] == kind and r["n_particles"] == particles[-2]]
+        pp = [
+            r for r in rows if r["model"] == kind and r["n_transitions"] == sizes[len(sizes) // 2]
+        ]
+        laws[kind] = {
+            "exponent_in_transitions": _slope(
+                [r["n_transitions"] for r in pn], [r["jl_ms"] for r in pn]
+            ),
+            "exponent_in_particles": _slope(
+                [r["n_particles"] for r in pp], [r["jl_ms"] for r in pp]
+            ),
+        }
+    return {"rows": rows, "power_laws": laws}
+
+
+def _slope(x, y) -> float:
+    if len(x) < 2:
+        return float("nan")
+    return float(np.polyfit(np.log(x), np.log(y), 1)[0])
+
+
+def bench_sparse_accuracy(task: Task, n_train: int, inducing: int, exact_points: int) -> dict:
+    """One-step accuracy and ``J_L`` fidelity of the sparse model against the exact one."""
+    train = collect(task, n_train, seed=4)
+    test = collect(task, 500, seed=5)
+    thetas = task.sample_theta(np.random.default_rng(6), 30)
+    J = np.array([rollout(task, th).cost for th in thetas])
+    noise = draw_common_noise(np.random.default_rng(1), task.horizon, 20, task.state_dim)
+    out = {}
+    for kind, kw in (
+        ("exact", dict(max_points=exact_points)),
+        ("sparse", dict(max_points=n_train, inducing=inducing)),
+    ):
+        model = GPDynamics(restarts=0, max_iters=100, **kw)
+        t0 = time.perf_counter()
+        model.fit(train, np.random.default_rng(0))
+        t_fit = time.perf_counter() - t0
+        mu, _ = model.predict(test.states, test.actions)
+        scale = (test.next_states - test.states).std(0)
+        nrmse = np.sqrt(((mu - test.next_states) ** 2).mean(0)) / np.where(scale > 0, scale, 1)
+        jl = ModelCost(task, model, noise)(thetas)
+        from scipy.stats import spearmanr
+
+        out[kind] = {
+            "n_points": int(model.predictor.X.shape[1]),
+            "fit_s": t_fit,
+            "one_step_nrmse_mean": float(nrmse.mean()),
+            "spearman_jl_vs_true_cost": float(spearmanr(jl, J)[0]),
+        }
+    return out
+
+
+def plot_scaling(scaling: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = scaling["rows"]
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+    for kind, style in (("exact", "o-"), ("sparse", "s--")):
+        p_ref = max(
+            r["n_particles"]
+            for r in rows
+            if r["model"] == kind and sum(q["n_particles"] == r["n_particles"] for q in rows) > 2
+        )
+        pn = sorted(
+            (r["n_transitions"], r["jl_ms"])
+            for r in rows
+            if r["model"] == kind and r["n_particles"] == p_ref
+        )
+        axes[0].loglog(*zip(*pn, strict=True), style, label=f"{kind} GP ({p_ref} particles)")
+        n_mid = sorted({r["n_transitions"] for r in rows})[
+            len({r["n_transitions"] for r in rows}) // 2
+        ]
+        pp = sorted(
+            (r["n_particles"], r["jl_ms"])
+            for r in rows
+            if r["model"] == kind and r["n_transitions"] == n_mid
+        )
+        axes[1].loglog(*zip(*pp, strict=True), style, label=f"{kind} GP ({n_mid} transitions)")
+    axes[0].set_xlabel("dynamics data set (transitions)")
+    axes[1].set_xlabel("particles")
+    for ax in axes:
+        ax.set_ylabel("J_L per policy (ms)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("Cost of the model-based cost J_L (point mass, 50 steps)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    fig.savefig(path.with_suffix(".pdf"))
+    plt.close(fig)
+
+
+def run_benchmark(quick: bool = False, log=print) -> dict:
+    """Run every part of the benchmark; returns the JSON-ready dictionary."""
+    cfg = Config()
+    point = make_task("point-mass")
+    result: dict = {
+        "quick": quick,
+        "machine": {
+            "python": platform.python_version(),
+            "processor": platform.processor() or platform.machine(),
+            "cpus": _cpu_count(),
+            "blas": [
+                {k: i.get(k) for k in ("internal_api", "version", "architecture", "num_threads")}
+                for i in threadpool_info()
+            ],
+        },
+        "settings": cfg.to_dict(),
+    }
+    with threadpool_limits(limits=1, user_api="blas"):
+        result["gemm_gflops"] = gemm_gflops(1000 if quick else 2000)
+        log(f"GEMM (1 BLAS thread): {result['gemm_gflops']:.1f} GFLOP/s")
+        n = 300 if quick else cfg.gp_max_points
+        data = collect(point, n)
+        jl = {}
+        for kind, ind in (("sparse", cfg.gp_inducing or None), ("exact", None)):
+            points = n if ind else min(n, 300 if quick else 1000)
+            model = GPDynamics(max_points=points, restarts=0, max_iters=50, inducing=ind)
+            model.fit(data, np.random.default_rng(0))
+            jl[kind] = bench_jl(
+                point, model, cfg.n_particles, 64 if quick else 256, n_ref=2 if quick else 5
+            )
+            r = jl[kind]
+            log(
+                f"J_L {kind} GP ({r['n_points']} points): {r['jl_fast_ms']:.2f} ms vs "
+                f"GPy reference {r['jl_reference_ms']:.1f} ms = {r['jl_speedup_vs_gpy']:.0f}x, "
+                f"max rel diff {r['max_rel_diff']:.1e}, {r['hot_path_gflops']:.1f} GFLOP/s"
+            )
+        result["jl"] = jl
+        default = "sparse" if cfg.gp_inducing else "exact"
+        result["jl_speedup_vs_gpy"] = jl[default]["jl_speedup_vs_gpy"]
+        result["hot_path_gflops"] = jl[default]["hot_path_gflops"]
+        result["hot_path_fraction_of_gemm"] = result["hot_path_gflops"] / result["gemm_gflops"]
+        its = {}
+        for task_name in ("point-mass", "arm-push"):
+            its[task_name] = bench_iterations(task_name, 1 if quick else 4)
+            log(
+                f"{task_name}: MBMF iteration {its[task_name]['mbmf']['total']:.2f} s, "
+                f"MB iteration {its[task_name]['mb']['total']:.2f} s"
+            )
+        result["iterations"] = its
+        result["mbmf_iteration_s"] = {k: v["mbmf"]["total"] for k, v in its.items()}
+        result["mb_iteration_s"] = {k: v["mb"]["total"] for k, v in its.items()}
+        sizes = [100, 300, 1000] if quick else [100, 300, 1000, 3000]
+        particles = [5, 10, 20] if quick else [5, 10, 20, 40]
+        result["scaling"] = bench_scaling(point, sizes, particles, cfg.gp_inducing or 100)
+        log(f"scaling laws: {json.dumps(result['scaling']['power_laws'])}")
+        result["sparse_accuracy"] = {
+            name: bench_sparse_accuracy(
+                make_task(name),
+                300 if quick else 1000,
+                cfg.gp_inducing or 100,
+                150 if quick else 300,
+            )
+            for name in (("point-mass",) if quick else ("point-mass", "arm-push"))
+        }
+        log(f"sparse vs exact: {json.dumps(result['sparse_accuracy'])}")
+    path = figures_dir() / ("bench_scaling_quick.png" if quick else "bench_scaling.png")
+    plot_scaling(result["scaling"], path)
+    result["plot"] = path.name
+    return result
+
+
+def _cpu_count() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m mbmf.bench",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--quick", action="store_true", help="small sizes, about a minute")
+    parser.add_argument("--json", type=Path, help="write the results to this JSON file")
+    args = parser.parse_args(argv)
+    print(f"mbmf {mbmf.__version__} benchmark{' (quick)' if args.quick else ''}")
+    result = run_benchmark(quick=args.quick)
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,329 @@
+"""The command-line tool ``mbmf`` (also ``python -m mbmf``).
+
+::
+
+    mbmf run --task point-mass --method mbmf --F 10 --trials 30 [--jobs 2]
+    mbmf status
+    mbmf reproduce [--jobs N] [--scheduler tcp://host:8786] [--no-notebooks]
+
+Every setting of :class:`mbmf.config.Config` has an option (defaults: ``Config``'s).
+Invalid input is reported as ``mbmf: error: ...`` on stderr with exit status 2, before
+anything is computed or written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from dataclasses import MISSING, fields
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["main", "build_parser"]
+
+# Config fields with their own options (the rest are generated from Config).
+_EXPLICIT = {"task", "method", "F", "K", "seed"}
+_ALIASES = {"n_particles": ["--particles"]}
+
+
+class _UsageError(Exception):
+    """Bad input: reported as ``mbmf: error: ...`` with exit status 2."""
+
+
+def _config_defaults() -> dict:
+    from mbmf.config import Config
+
+    return {f.name: f.default for f in fields(Config) if f.default is not MISSING}
+
+
+def _first_doc_line(name: str) -> str:
+    import ast
+    import inspect
+
+    from mbmf import config as config_module
+
+    tree = ast.parse(inspect.getsource(config_module.Config))
+    body = tree.body[0].body
+    for i, node in enumerate(body):
+        target = getattr(node, "target", None)
+        if isinstance(node, ast.AnnAssign) and getattr(target, "id", None) == name:
+            nxt = body[i + 1] if i + 1 < len(body) else None
+            if isinstance(nxt, ast.Expr) and isinstance(getattr(nxt, "value", None), ast.Constant):
+                text = " ".join(str(nxt.value.value).replace("``", "").split())
+                return text.split(". ")[0].rstrip(".")
+    return name
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--results",
+        metavar="DIR",
+        default=None,
+        help="results folder (default: results/ of the repository, or $MBMF_RESULTS)",
+    )
+
+
+def _add_parallel(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--jobs", type=int, default=1, metavar="N", help="worker processes (joblib); -1: all"
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDR",
+        default=None,
+        help="run on a dask.distributed cluster, e.g. tcp://127.0.0.1:8786",
+    )
+    p.add_argument(
+        "--connect-timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="seconds to wait for the scheduler (default 10)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``mbmf``."""
+    from mbmf.config import METHODS
+
+    defaults = _config_defaults()
+    parser = argparse.ArgumentParser(
+        prog="mbmf",
+        description="MBMF: model-based priors for model-free RL (Bansal et al., 2017).",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    run = sub.add_parser("run", help="run (or load) trials of one configuration")
+    run.add_argument("--task", default=defaults["task"], help="task name (default %(default)s)")
+    run.add_argument(
+        "--method",
+        default=defaults["method"],
+        help=f"one of {', '.join(METHODS)} (default %(default)s)",
+    )
+    run.add_argument("--F", type=int, default=defaults["F"], help="MBMF: refit period")
+    run.add_argument("--K", type=int, default=defaults["K"], help="MB+MF: MB iterations")
+    run.add_argument("--trials", type=int, default=30, help="number of trials (default 30)")
+    run.add_argument("--seed-start", type=int, default=0, help="seed of the first trial")
+    for name, default in defaults.items():
+        if name in _EXPLICIT:
+            continue
+        flags = ["--" + name.replace("_", "-"), *_ALIASES.get(name, [])]
+        run.add_argument(
+            *flags,
+            dest=name,
+            type=int,
+            default=default,
+            help=f"{_first_doc_line(name)} (default {default})",
+        )
+    _add_parallel(run)
+    _add_common(run)
+
+    status = sub.add_parser("status", help="what is stored, what is missing of the paper set")
+    _add_common(status)
+
+    rep = sub.add_parser(
+        "reproduce", help="run every missing paper trial, then every notebook (papermill)"
+    )
+    rep.add_argument("--no-notebooks", action="store_true", help="do not run the notebooks")
+    _add_parallel(rep)
+    _add_common(rep)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; return the exit status (0 ok, 1 failed trials, 2 bad input)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse has printed its message (or --help)
+        return int(exc.code or 0)
+    from mbmf.config import ConfigError
+    from mbmf.experiments import SchedulerError, SweepError
+    from mbmf.results import ResultStoreError
+
+    try:
+        return {"run": _run, "status": _status, "reproduce": _reproduce}[args.command](args)
+    except (ConfigError, ResultStoreError, SchedulerError, _UsageError) as err:
+        print(f"mbmf: error: {err}", file=sys.stderr)
+        return 2
+    except SweepError as err:
+        print(f"mbmf: error: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("mbmf: interrupted; every finished trial is stored", file=sys.stderr)
+        return 130
+
+
+# ------------------------------------------------------------------ commands
+def _store(args):
+    from mbmf.results import ResultStore
+
+    return ResultStore(args.results)
+
+
+def _check_parallel(args) -> None:
+    if args.jobs < 1 and args.jobs != -1:
+        raise _UsageError(f"--jobs must be a positive integer or -1; got {args.jobs}")
+    if args.connect_timeout <= 0:
+        raise _UsageError(f"--connect-timeout must be positive; got {args.connect_timeout}")
+
+
+def _client(args):
+    """Connect to the scheduler (if any) before anything is computed."""
+    from mbmf.experiments import connect
+
+    if args.scheduler is None:
+        return None
+    return connect(args.scheduler, args.connect_timeout)
+
+
+def _run(args) -> int:
+    from mbmf.config import Config, ConfigError
+    from mbmf.experiments import run_sweep
+
+    if args.trials < 1:
+        raise ConfigError(f"trials must be at least 1; got {args.trials}")
+    if args.seed_start < 0:
+        raise ConfigError(f"seed must be at least 0; got {args.seed_start}")
+    _check_parallel(args)
+    settings = {name: getattr(args, name) for name in _config_defaults() if name != "seed"}
+    configs = [
+        Config(seed=s, **settings) for s in range(args.seed_start, args.seed_start + args.trials)
+    ]
+    store = _store(args)
+    store.check_writable()
+    client = _client(args)
+    try:
+        n_before = len(store.missing(configs))
+        results = run_sweep(
+            configs, store, jobs=args.jobs, scheduler=client, progress=not args.no_progress
+        )
+    finally:
+        if client is not None:
+            client.close()
+    cfg = configs[0]
+    finals = np.array([r.final_cost for r in results])
+    print(f"stored {len(results)} trials ({n_before} new) in {_display(store.path(cfg).parent)}")
+    std = f"{np.std(finals, ddof=1):.2f}" if len(finals) > 1 else "nan"
+    print(
+        f"{cfg.task} {cfg.label}: best cost after {cfg.iterations} iterations "
+        f"{np.mean(finals):.2f} ± {std} (mean ± std over {len(finals)} trials)"
+    )
+    return 0
+
+
+def _status(args) -> int:
+    from mbmf.experiments import PAPER, paper_configs
+
+    store = _store(args)
+    stored = store.configs()
+    keys = {store.key(c) for c in stored}
+    print(f"results folder: {_display(store.root)} (mbmf {store.version})")
+    print(f"stored trials: {len(stored)}")
+    paper_keys = set()
+    for task in PAPER:
+        configs = paper_configs(task)
+        paper_keys |= {store.key(c) for c in configs}
+        print(f"\npaper set, {task} ({configs[0].iterations} iterations):")
+        by_label: dict[str, list[int]] = {}
+        for c in configs:
+            count = by_label.setdefault(c.label, [0, 0])
+            count[0] += store.key(c) in keys
+            count[1] += 1
+        for label, (have, want) in by_label.items():
+            mark = "complete" if have == want else f"missing {want - have}"
+            print(f"  {label:<14} {have:>3}/{want:<3} {mark}")
+    others: dict[tuple, int] = {}
+    for c in stored:
+        if store.key(c) not in paper_keys:
+            k = (c.task, c.label, c.iterations)
+            others[k] = others.get(k, 0) + 1
+    if others:
+        print("\nother configurations stored:")
+        for (task, label, iterations), n in sorted(others.items()):
+            print(f"  {task} {label} ({iterations} iterations): {n} trial(s)")
+    optimal = _optimal_policies(store)
+    if optimal:
+        print("\noptimal policies (search on the true system, Fig. 2):")
+        for doc in optimal:
+            budget, seed = doc["budget"], doc["seed"]
+            print(f"  {doc['task']}: J = {doc['cost']:.4f} (budget {budget}, seed {seed})")
+    stale = store.stale()
+    versions: dict[str, int] = {}
+    for s in stale:
+        if s.reason == "other package version":
+            versions[s.version] = versions.get(s.version, 0) + 1
+    if versions:
+        listed = ", ".join(f"{v}: {n}" for v, n in sorted(versions.items()))
+        print(
+            f"\n{sum(versions.values())} stored trial(s) of other package versions are "
+            f"ignored ({listed}); they are not loaded"
+        )
+    outdated = [s for s in stale if s.reason != "other package version"]
+    if outdated:
+        print(f"{len(outdated)} stored file(s) ignored as unreadable or outdated:")
+        for s in outdated[:10]:
+            print(f"  {_display(s.path)}: {s.reason}")
+    return 0
+
+
+def _optimal_policies(store) -> list[dict]:
+    folder = store.root / "optimal"
+    docs = [store.read_json(p.relative_to(store.root)) for p in sorted(folder.glob("*.json"))]
+    return [d for d in docs if d is not None and d.get("version") == store.version]
+
+
+def _reproduce(args) -> int:
+    from mbmf.experiments import PAPER, optimal_policy, paper_configs, run_sweep
+    from mbmf.paths import notebooks_dir
+
+    _check_parallel(args)
+    store = _store(args)
+    store.check_writable()
+    client = _client(args)
+    configs = [c for task in PAPER for c in paper_configs(task)]
+    try:
+        missing = store.missing(configs)
+        print(f"paper set: {len(configs) - len(missing)}/{len(configs)} trials stored")
+        run_sweep(configs, store, jobs=args.jobs, scheduler=client, progress=not args.no_progress)
+    finally:
+        if client is not None:
+            client.close()
+    for task in PAPER:
+        opt = optimal_policy(task, store=store)
+        print(f"optimal policy of {task} (true-system search): J = {opt.cost:.4f}")
+    if args.no_notebooks:
+        return 0
+    notebooks = sorted(notebooks_dir().glob("*.ipynb")) if notebooks_dir().is_dir() else []
+    if not notebooks:
+        print(f"no notebooks in {_display(notebooks_dir())} yet; nothing more to run")
+        return 0
+    import papermill
+
+    failed = []
+    for path in notebooks:
+        print(f"running {_display(path)}", flush=True)
+        try:
+            papermill.execute_notebook(
+                str(path), str(path), cwd=str(notebooks_dir()), progress_bar=not args.no_progress
+            )
+        except Exception as err:  # noqa: BLE001  (report every failing notebook)
+            print(f"mbmf: error: {path.name} failed: {type(err).__name__}: {err}", file=sys.stderr)
+            failed.append(path.name)
+    if failed:
+        print(
+            f"mbmf: error: {len(failed)} notebook(s) failed: {', '.join(failed)}", file=sys.stderr
+        )
+        return 1
+    return 0
+
+
+def _display(path: Path) -> str:
+    """A path relative to the current folder when below it (no absolute machine paths)."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)

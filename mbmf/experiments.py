@@ -1,0 +1,486 @@
+"""The paper's experiments: configurations, sweeps over them, and their summary tables.
+
+* :func:`paper_configs`: the 30-trial sets of Tables 1 and 2 (Section 6.1).
+* :func:`run_sweep`: run every configuration not yet in a :class:`~mbmf.results.ResultStore`
+  (serially, with joblib's loky processes, or on a dask.distributed cluster), storing each
+  trial as soon as it finishes; MB+MF(K) reuses the MB trial of the same seed.
+* :func:`optimal_policy`: the "optimal trajectory computed using the actual system dynamics"
+  of Fig. 2, a large policy search on the true simulator, stored with the results.
+* :func:`summary_table`: mean and standard deviation of the final best cost per method.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import hashlib
+import os
+from collections import deque
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, fields
+
+import numpy as np
+import pandas as pd
+
+from mbmf.config import METHODS, Config, ConfigError
+from mbmf.loop import TrialResult, run_trial
+from mbmf.results import ResultStore, canonical_json, results_frame
+
+__all__ = [
+    "OPTIMAL_BUDGET",
+    "PAPER",
+    "PAPER_TRIALS",
+    "OptimalPolicy",
+    "PaperSet",
+    "SchedulerError",
+    "SweepError",
+    "connect",
+    "optimal_policy",
+    "paper_configs",
+    "prefix_config",
+    "run_sweep",
+    "summary_table",
+]
+
+
+@dataclass(frozen=True)
+class PaperSet:
+    """The configurations of one task in the paper (Section 6.1, Tables 1 and 2)."""
+
+    iterations: int
+    K: tuple[int, ...]
+    """MB+MF switch points."""
+    F: tuple[int, ...]
+    """MBMF model-refit periods."""
+
+
+PAPER: dict[str, PaperSet] = {
+    "point-mass": PaperSet(iterations=25, K=(5, 10, 15, 20), F=(1, 5, 10)),
+    "arm-push": PaperSet(iterations=20, K=(5, 10, 15), F=(1, 5, 10)),
+}
+"""The paper's configurations per task."""
+PAPER_TRIALS = 30
+"""Trials per configuration in the paper."""
+OPTIMAL_BUDGET = 6000
+"""Rollouts of the search on the true system behind :func:`optimal_policy`."""
+
+
+class SchedulerError(RuntimeError):
+    """The dask scheduler cannot be reached (or dask.distributed is not installed)."""
+
+
+class SweepError(RuntimeError):
+    """Some trials of a sweep failed; every other trial was stored.
+
+    ``failures`` holds ``(config, exception)`` pairs.
+    """
+
+    def __init__(self, failures: list[tuple[Config, BaseException]]) -> None:
+        self.failures = failures
+        first_cfg, first_err = failures[0]
+        super().__init__(
+            f"{len(failures)} trial(s) failed, e.g. {first_cfg.task} {first_cfg.label} "
+            f"seed {first_cfg.seed}: {type(first_err).__name__}: {first_err}"
+        )
+
+
+# ------------------------------------------------------------------ configurations
+def paper_configs(
+    task: str, trials: int = PAPER_TRIALS, *, seed_start: int = 0, **settings
+) -> list[Config]:
+    """The paper's configurations of ``task``, ``trials`` seeds each.
+
+    Point mass (25 iterations): MF, MB, MB+MF K=5/10/15/20, MBMF F=1/5/10. Arm
+    (20 iterations): MF, MB, MB+MF K=5/10/15, MBMF F=1/5/10. Every other setting is
+    :class:`Config`'s default (the paper-scale settings) unless given in ``settings``.
+
+    Returns:
+        Configurations grouped by method (in the order above), seeds
+        ``seed_start .. seed_start + trials - 1`` within each.
+    """
+    if task not in PAPER:
+        raise ConfigError(f"task must be one of {', '.join(PAPER)} for the paper set; got {task!r}")
+    if trials < 1:
+        raise ConfigError(f"trials must be at least 1; got {trials}")
+    spec = PAPER[task]
+    settings = {"iterations": spec.iterations, **settings}
+    methods = [("mf", {}), ("mb", {})]
+    methods += [("mb+mf", {"K": k}) for k in spec.K]
+    methods += [("mbmf", {"F": f}) for f in spec.F]
+    return [
+        Config(task=task, method=m, seed=seed, **extra, **settings)
+        for m, extra in methods
+        for seed in range(seed_start, seed_start + trials)
+    ]
+
+
+def prefix_config(config: Config) -> Config | None:
+    """The MB trial whose first ``K`` iterations an MB+MF(K) trial replays (None if none)."""
+    if config.method != "mb+mf" or config.K == 0:
+        return None
+    return config.replace(method="mb", K=0)
+
+
+# ------------------------------------------------------------------ sweeps
+def _execute(config: Config, prefix: TrialResult | None, progress: bool = False) -> TrialResult:
+    """One trial (runs in a worker process; BLAS pinned to one thread by run_trial)."""
+    return run_trial(config, prefix=prefix, progress=progress, blas_threads=1)
+
+
+class _Serial:
+    """Runs each trial in this process when it is submitted (progress bars per trial)."""
+
+    capacity = 1
+
+    def __init__(self, progress: bool) -> None:
+        self.progress = progress
+
+    def submit(self, config: Config, prefix: TrialResult | None) -> cf.Future:
+        future: cf.Future = cf.Future()
+        try:
+            future.set_result(_execute(config, prefix, self.progress))
+        except Exception as err:  # noqa: BLE001  (reported by the sweep, like a worker's)
+            future.set_exception(err)
+        return future
+
+    def wait(self, futures: Iterable[cf.Future]) -> set:
+        return set(futures)
+
+    def close(self, cancel: bool) -> None:
+        pass
+
+
+class _Loky:
+    """joblib's loky process pool (``jobs`` worker processes, reused between sweeps)."""
+
+    def __init__(self, jobs: int) -> None:
+        from joblib.externals.loky import get_reusable_executor
+
+        self.executor = get_reusable_executor(max_workers=jobs)
+        self.capacity = jobs
+
+    def submit(self, config: Config, prefix: TrialResult | None) -> cf.Future:
+        return self.executor.submit(_execute, config, prefix)
+
+    def wait(self, futures: Iterable[cf.Future]) -> set:
+        return cf.wait(list(futures), return_when=cf.FIRST_COMPLETED).done
+
+    def close(self, cancel: bool) -> None:
+        if cancel:
+            self.executor.shutdown(wait=False, kill_workers=True)
+
+
+class _Dask:
+    """A dask.distributed cluster; every worker must be able to import the same mbmf."""
+
+    def __init__(self, client, owned: bool) -> None:
+        self.client = client
+        self.owned = owned
+        try:
+            _check_workers(client)
+        except BaseException:
+            self.close(cancel=True)
+            raise
+
+    @property
+    def capacity(self) -> int:
+        return max(2, 2 * sum(self.client.nthreads().values()))
+
+    def submit(self, config: Config, prefix: TrialResult | None):
+        return self.client.submit(_execute, config, prefix, pure=False)
+
+    def wait(self, futures: Iterable) -> set:
+        from distributed import wait
+
+        with self.client.as_current():  # the client is not made the global default
+            return set(wait(list(futures), return_when="FIRST_COMPLETED").done)
+
+    def close(self, cancel: bool) -> None:
+        if self.owned:
+            self.client.close()
+
+
+def _worker_version() -> str:
+    import mbmf
+
+    return mbmf.__version__
+
+
+def _check_workers(client) -> None:
+    """Every worker present must import the same mbmf version as this process."""
+    import mbmf
+
+    try:
+        versions = client.run(_worker_version)
+    except Exception as err:  # noqa: BLE001  (e.g. ModuleNotFoundError on a worker)
+        raise SchedulerError(
+            f"the dask workers cannot run mbmf ({type(err).__name__}: {err}); "
+            "install the same mbmf on every worker"
+        ) from err
+    wrong = {w: v for w, v in versions.items() if v != mbmf.__version__}
+    if wrong:
+        raise SchedulerError(
+            f"dask workers run another mbmf version than {mbmf.__version__}: {wrong}"
+        )
+
+
+def connect(scheduler: str, timeout: float = 10.0):
+    """A ``distributed.Client`` of the scheduler at ``scheduler`` (e.g. ``tcp://host:8786``).
+
+    Raises:
+        SchedulerError: dask.distributed is missing, or the scheduler was not reached
+            within ``timeout`` seconds.
+    """
+    try:
+        from distributed import Client
+    except ImportError as err:
+        raise SchedulerError(
+            "dask.distributed is not installed (pip install 'mbmf[dask]')"
+        ) from err
+    try:
+        return Client(scheduler, timeout=timeout, set_as_default=False)
+    except Exception as err:  # noqa: BLE001  (OSError, TimeoutError, ValueError, ...)
+        raise SchedulerError(
+            f"cannot reach the dask scheduler at {scheduler!r} "
+            f"(gave up after {timeout:g} s; {type(err).__name__}: {err})"
+        ) from err
+
+
+def run_sweep(
+    configs: Iterable[Config],
+    store: ResultStore,
+    *,
+    jobs: int = 1,
+    scheduler=None,
+    progress: bool = True,
+    connect_timeout: float = 10.0,
+) -> list[TrialResult]:
+    """Run every configuration not yet stored; return all results in the order of ``configs``.
+
+    Each trial is stored as soon as it finishes (by this process, atomically), so an
+    interrupted sweep loses no finished trial and a rerun resumes where it stopped. An
+    MB+MF(K) trial replays the first ``K`` iterations of the MB trial of the same seed
+    and settings (:func:`prefix_config`): taken from the store, or run first (and stored)
+    if missing. The results are the same whichever way they are computed: every random
+    stream is seeded from the configuration and BLAS is pinned to one thread.
+
+    Args:
+        configs: the trials wanted (duplicates are run once).
+        store: where results are looked up and stored.
+        jobs: worker processes on this machine (joblib's loky backend); 1 runs in this
+            process (with a progress bar per trial), -1 uses every CPU.
+        scheduler: a dask.distributed scheduler address (``"tcp://host:8786"``) or a
+            ``distributed.Client``; if given, the trials run on that cluster.
+        progress: show a progress bar of the trials (tqdm, notebook-aware).
+        connect_timeout: seconds to wait for the scheduler.
+
+    Raises:
+        ResultStoreError: the store cannot be written (checked before anything runs).
+        SchedulerError: the scheduler cannot be reached (before anything runs).
+        SweepError: some trials failed (after every other trial has been stored).
+    """
+    configs = list(configs)
+    jobs = _check_jobs(jobs)
+    store.check_writable()
+    unique: dict[str, Config] = {}
+    for c in configs:
+        unique.setdefault(store.key(c), c)
+    done: dict[str, TrialResult] = {}
+    for k, c in unique.items():
+        stored = store.load(c)
+        if stored is not None:
+            done[k] = stored
+    todo = [c for k, c in unique.items() if k not in done]
+    ready, waiting, n_work = _plan(todo, store, done)
+    if n_work == 0:
+        return [done[store.key(c)] for c in configs]
+
+    if scheduler is not None:
+        if isinstance(scheduler, str):
+            backend = _Dask(connect(scheduler, connect_timeout), owned=True)
+        else:
+            backend = _Dask(scheduler, owned=False)
+    elif jobs > 1:
+        backend = _Loky(jobs)
+    else:
+        backend = _Serial(progress)
+
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=n_work, desc="trials", unit="trial", disable=not progress)
+    inflight: dict = {}
+    failures: list[tuple[Config, BaseException]] = []
+    finished = False
+    try:
+        while ready or inflight:
+            while ready and len(inflight) < backend.capacity:
+                config, prefix_key = ready.popleft()
+                prefix = done[prefix_key] if prefix_key is not None else None
+                inflight[backend.submit(config, prefix)] = config
+            for future in backend.wait(inflight):
+                config = inflight.pop(future)
+                key = store.key(config)
+                dependents = waiting.pop(key, [])
+                try:
+                    result = future.result()
+                except Exception as err:  # noqa: BLE001  (one failed trial; keep going)
+                    failures.append((config, err))
+                    failures.extend((d, err) for d in dependents)
+                    bar.update(1 + len(dependents))
+                    continue
+                store.save(result)
+                done[key] = result
+                ready.extendleft((d, key) for d in reversed(dependents))
+                bar.update()
+        finished = True
+    finally:
+        bar.close()
+        if not finished:
+            for future in inflight:
+                future.cancel()
+        backend.close(cancel=not finished)
+    if failures:
+        raise SweepError(failures)
+    return [done[store.key(c)] for c in configs]
+
+
+def _check_jobs(jobs: int) -> int:
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or (jobs < 1 and jobs != -1):
+        raise ConfigError(f"jobs must be a positive integer or -1 (every CPU); got {jobs!r}")
+    return (os.cpu_count() or 1) if jobs == -1 else jobs
+
+
+def _plan(todo: list[Config], store: ResultStore, done: dict[str, TrialResult]):
+    """Order the work: trials without a dependency first (MB before the others), MB+MF(K)
+    once its MB prefix is available. Missing prefixes not asked for are added (and stored).
+
+    Returns ``(ready, waiting, n_work)``: a deque of ``(config, prefix_key)`` runnable now,
+    a dict ``prefix_key -> [configs]`` waiting for a trial in flight, and the trial count.
+    """
+    todo_keys = {store.key(c) for c in todo}
+    extra: dict[str, Config] = {}
+    ready: deque = deque()
+    waiting: dict[str, list[Config]] = {}
+    for c in todo:
+        p = prefix_config(c)
+        if p is None:
+            continue
+        pk = store.key(p)
+        if pk in done:
+            ready.append((c, pk))
+            continue
+        if pk not in todo_keys and pk not in extra:
+            stored = store.load(p)
+            if stored is not None:
+                done[pk] = stored
+                ready.append((c, pk))
+                continue
+            extra[pk] = p
+        waiting.setdefault(pk, []).append(c)
+    independent = [c for c in [*todo, *extra.values()] if prefix_config(c) is None]
+    independent.sort(key=lambda c: c.method != "mb")  # stable: MB first
+    ready.extendleft((c, None) for c in reversed(independent))
+    return ready, waiting, len(todo) + len(extra)
+
+
+# ------------------------------------------------------------------ the optimal policy
+@dataclass(frozen=True)
+class OptimalPolicy:
+    """The best policy found by a large search on the true system (Fig. 2's reference)."""
+
+    task: str
+    budget: int
+    seed: int
+    theta: np.ndarray
+    """``(d,)`` policy parameters."""
+    cost: float
+    """``J(theta)`` on the true system (a rollout with ``seed``)."""
+    version: str
+
+
+def optimal_policy(
+    task: str,
+    budget: int = OPTIMAL_BUDGET,
+    seed: int = 0,
+    store: ResultStore | None = None,
+    *,
+    verbose: bool = False,
+) -> OptimalPolicy:
+    """Search the policy of ``task`` on the true simulator (:func:`mbmf.envs.search.search`)
+    with ``budget`` rollouts, or load it from the store if it was computed before.
+
+    Stored as ``optimal/<task>-<key[:12]>.json`` in the results folder, keyed by task,
+    budget, seed and package version.
+    """
+    from mbmf.envs.search import search
+
+    store = ResultStore() if store is None else store
+    ident = {"task": task, "budget": int(budget), "seed": int(seed), "version": store.version}
+    key = hashlib.sha256(canonical_json(ident).encode()).hexdigest()
+    relpath = f"optimal/{task}-{key[:12]}.json"
+    doc = store.read_json(relpath)
+    if doc is None or doc.get("key") != key:
+        store.check_writable()
+        theta, cost = search(task, budget, seed, verbose=verbose)
+        doc = {
+            "kind": "optimal-policy",
+            **ident,
+            "key": key,
+            "theta": [float(x) for x in theta],
+            "cost": float(cost),
+        }
+        store.write_json(relpath, doc)
+    return OptimalPolicy(
+        task=task,
+        budget=int(budget),
+        seed=int(seed),
+        theta=np.asarray(doc["theta"], dtype=float),
+        cost=float(doc["cost"]),
+        version=doc["version"],
+    )
+
+
+# ------------------------------------------------------------------ tables
+_GROUP = [f.name for f in fields(Config) if f.name != "seed"]
+_METHOD_ORDER = {m: i for i, m in enumerate(METHODS)}
+
+
+def summary_table(
+    frame_or_results: pd.DataFrame | Sequence[TrialResult], iteration: int | None = None
+) -> pd.DataFrame:
+    """Mean and standard deviation over trials of the best cost, per configuration.
+
+    Args:
+        frame_or_results: a frame of :func:`mbmf.results.results_frame` (or
+            :meth:`ResultStore.to_frame`), or a list of :class:`TrialResult`.
+        iteration: report the best cost after this iteration (0: the initial policies);
+            default: after each trial's last iteration (what Tables 1 and 2 report).
+
+    Returns:
+        One row per configuration (all settings but the seed), in the paper's order (MF,
+        MB, MB+MF by K, MBMF by F): ``task``, ``label``, ``mean``, ``std`` (sample
+        standard deviation, ``ddof=1``; NaN for one trial), ``n`` (trials), then the
+        settings (``method``, ``F``, ``K``, ``iterations``, ...).
+    """
+    frame = frame_or_results
+    if not isinstance(frame, pd.DataFrame):
+        frame = results_frame(list(frame))
+    columns = ["task", "label", "mean", "std", "n", *[c for c in _GROUP if c != "task"]]
+    if frame.empty:
+        return pd.DataFrame(columns=columns)
+    if iteration is not None:
+        keys = set(frame["key"])
+        frame = frame[frame["iteration"] == iteration]
+        if set(frame["key"]) != keys:
+            raise ValueError(f"some trials have no iteration {iteration}")
+    final = frame.groupby("key", sort=False).tail(1)  # records are in execution order
+    table = (
+        final.groupby(_GROUP, sort=False)["best_cost"]
+        .agg(mean="mean", std="std", n="count")
+        .reset_index()
+    )
+    table["label"] = final.groupby(_GROUP, sort=False)["label"].first().to_numpy()
+    tasks = list(dict.fromkeys(table["task"]))  # in order of appearance
+    table["_task"] = pd.Categorical(table["task"], categories=tasks, ordered=True)
+    table["_method"] = table["method"].map(_METHOD_ORDER)
+    table = table.sort_values(["_task", "_method", "K", "F"], kind="stable")
+    return table[columns].reset_index(drop=True)

@@ -1,0 +1,212 @@
+"""The ``mbmf`` command line: bad input is refused before anything runs or is written."""
+
+from __future__ import annotations
+
+import re
+import socket
+import subprocess
+import sys
+import time
+
+import nbformat
+import pytest
+
+import mbmf.experiments as experiments
+from mbmf.cli import main
+from mbmf.config import Config
+from mbmf.experiments import PaperSet
+from mbmf.results import ResultStore
+
+TINY_ARGS = [
+    "--iterations",
+    "2",
+    "--n-init",
+    "2",
+    "--particles",
+    "4",
+    "--direct-maxfun",
+    "40",
+    "--gp-max-points",
+    "50",
+    "--gp-restarts",
+    "0",
+    "--surface-restarts",
+    "0",
+    "--no-progress",
+]
+
+
+def run(args, results) -> list[str]:
+    return ["run", *TINY_ARGS, *args, "--results", str(results)]
+
+
+def files_under(path) -> list:
+    return [p for p in path.rglob("*") if p.is_file()] if path.exists() else []
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--F", "0"], "F must be at least 1"),
+        (["--K", "-1"], "K must be at least 0"),
+        (["--method", "mb+mf", "--K", "2"], "K must be smaller than iterations"),
+        (["--trials", "0"], "trials must be at least 1"),
+        (["--seed-start", "-3"], "seed must be at least 0"),
+        (["--task", "cartpole"], "task must be one of"),
+        (["--method", "pilco"], "method must be one of"),
+        (["--particles", "0"], "n_particles must be at least 1"),
+        (["--jobs", "0"], "--jobs must be"),
+    ],
+)
+def test_bad_input_is_refused(args, message, tmp_path, capsys):
+    results = tmp_path / "results"
+    assert main(run(args, results)) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("mbmf: error: ") and message in err
+    assert "Traceback" not in err
+    assert files_under(results) == []
+
+
+def test_non_integer_is_refused_by_argparse(tmp_path, capsys):
+    results = tmp_path / "results"
+    assert main(run(["--F", "ten"], results)) == 2
+    assert "invalid int value" in capsys.readouterr().err
+    assert not results.exists()
+
+
+def test_unreachable_scheduler(tmp_path, capsys):
+    results = tmp_path / "results"
+    address = f"tcp://127.0.0.1:{free_port()}"
+    t0 = time.perf_counter()
+    code = main(run(["--scheduler", address, "--connect-timeout", "2"], results))
+    assert code == 2 and time.perf_counter() - t0 < 10
+    err = capsys.readouterr().err
+    assert err.startswith("mbmf: error: cannot reach the dask scheduler") and address in err
+    assert files_under(results) == []
+
+
+def test_results_folder_that_cannot_be_written(tmp_path, capsys):
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("x")  # (tests run as root too, so no chmod: a file in the way)
+    assert main(run([], blocker / "results")) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("mbmf: error: the results folder") and "cannot be written" in err
+    assert main(run([], blocker)) == 2
+    assert "is not a folder" in capsys.readouterr().err
+    assert blocker.read_text() == "x"
+
+
+def test_run_then_status(tmp_path, capsys):
+    results = tmp_path / "results"
+    args = ["--task", "point-mass", "--method", "mbmf", "--F", "1", "--trials", "2"]
+    assert main(run(args, results)) == 0
+    out = capsys.readouterr().out
+    assert "stored 2 trials (2 new)" in out
+    assert "point-mass MBMF (F=1): best cost after 2 iterations" in out and "±" in out
+    store = ResultStore(results)
+    assert sorted(c.seed for c in store.configs()) == [0, 1]
+    assert {c.label for c in store.configs()} == {"MBMF (F=1)"}
+    # A second run loads instead of recomputing.
+    assert main(run(args, results)) == 0
+    assert "stored 2 trials (0 new)" in capsys.readouterr().out
+
+    # A trial of another package version is reported and ignored.
+    old = store.load(store.configs()[0])
+    ResultStore(results, version="0.0.1").save(old)
+    assert main(["status", "--results", str(results)]) == 0
+    out = capsys.readouterr().out
+    assert "stored trials: 2" in out
+    assert "paper set, point-mass (25 iterations):" in out
+    assert "paper set, arm-push (20 iterations):" in out
+    assert re.search(r"^ +MBMF \(F=10\) +0/30 +missing 30$", out, re.M)
+    assert "point-mass MBMF (F=1) (2 iterations): 2 trial(s)" in out
+    assert "1 stored trial(s) of other package versions are ignored (0.0.1: 1)" in out
+
+
+def test_status_counts_paper_trials(tmp_path, capsys, monkeypatch):
+    store = ResultStore(tmp_path)
+    cfg = experiments.paper_configs("point-mass", trials=1)[0]  # MF seed 0
+    fake = experiments.run_trial(Config(**{**cfg.to_dict(), **dict(iterations=2)}))
+    fake.config = cfg  # stored under the paper configuration (the records do not matter)
+    store.save(fake)
+    assert main(["status", "--results", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"^ +MF +1/30 +missing 29$", out, re.M)
+    assert re.search(r"^ +MB +0/30 +missing 30$", out, re.M)
+
+
+def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypatch):
+    # A miniature paper set, so that the whole command runs in seconds.
+    tiny = dict(n_init=2, n_particles=4, direct_maxfun=40, gp_max_points=50, gp_restarts=0)
+    real_configs, real_optimal = experiments.paper_configs, experiments.optimal_policy
+    monkeypatch.setattr(
+        experiments, "PAPER", {"point-mass": PaperSet(iterations=2, K=(1,), F=(1,))}
+    )
+    monkeypatch.setattr(
+        experiments,
+        "paper_configs",
+        lambda task, trials=1: real_configs(task, 1, surface_restarts=0, **tiny),
+    )
+    monkeypatch.setattr(
+        experiments,
+        "optimal_policy",
+        lambda task, store: real_optimal(task, budget=20, store=store),
+    )
+    notebooks = tmp_path / "notebooks"
+    notebooks.mkdir()
+    monkeypatch.setattr("mbmf.paths.notebooks_dir", lambda: notebooks)
+    results = tmp_path / "results"
+    args = ["reproduce", "--results", str(results), "--no-progress"]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "paper set: 0/4 trials stored" in out and "no notebooks" in out
+    assert len(ResultStore(results).configs()) == 4
+    assert len(list((results / "optimal").iterdir())) == 1
+    assert main(["status", "--results", str(results)]) == 0
+    assert "optimal policies" in capsys.readouterr().out
+
+    # A notebook is executed in place, in the notebooks folder.
+    nb = nbformat.v4.new_notebook()
+    nb.metadata["kernelspec"] = {
+        "name": "python3",
+        "display_name": "Python 3",
+        "language": "python",
+    }
+    nb.cells = [nbformat.v4.new_code_cell("open('ran.txt', 'w').write('ok')\nprint(6 * 7)")]
+    nbformat.write(nb, notebooks / "demo.ipynb")
+    assert main(args) == 0
+    assert "paper set: 4/4 trials stored" in capsys.readouterr().out
+    assert (notebooks / "ran.txt").read_text() == "ok"
+    executed = nbformat.read(notebooks / "demo.ipynb", as_version=4)
+    assert executed.cells[0].outputs[0]["text"].strip() == "42"
+
+    # A failing notebook is reported (exit status 1) after the others have run.
+    nb.cells = [nbformat.v4.new_code_cell("raise ValueError('boom')")]
+    nbformat.write(nb, notebooks / "broken.ipynb")
+    assert main(args) == 1
+    err = capsys.readouterr().err
+    assert "broken.ipynb failed" in err and "1 notebook(s) failed" in err
+
+
+def test_python_dash_m(tmp_path):
+    out = subprocess.run(
+        [sys.executable, "-m", "mbmf", "status", "--results", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0 and "stored trials: 0" in out.stdout
+    bad = subprocess.run(
+        [sys.executable, "-m", "mbmf", "run", "--F", "0", "--results", str(tmp_path / "r")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert bad.returncode == 2 and bad.stderr.startswith("mbmf: error: F must be at least 1")
+    assert not (tmp_path / "r").exists()

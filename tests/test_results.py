@@ -1,0 +1,213 @@
+"""The results store: exact round trips, keys, layout, atomic writes, version isolation."""
+
+from __future__ import annotations
+
+import gzip
+import json
+import math
+from dataclasses import fields
+
+import pytest
+
+import mbmf
+from mbmf.config import Config
+from mbmf.loop import IterationRecord, TrialResult, run_trial
+from mbmf.results import (
+    ResultStore,
+    ResultStoreError,
+    canonical_json,
+    comparable,
+    config_key,
+    results_frame,
+    trial_from_dict,
+    trial_to_dict,
+)
+
+TINY = dict(
+    iterations=2,
+    n_init=2,
+    n_particles=4,
+    direct_maxfun=40,
+    gp_max_points=50,
+    gp_restarts=0,
+    surface_restarts=0,
+)
+
+
+def _record(i: int, cost: float, best: float, **kw) -> IterationRecord:
+    base = dict(
+        iteration=i,
+        phase="init" if i == 0 else "mbmf",
+        theta=(0.1 + 0.2, -0.0, 1e-300, 123456.789012345678),
+        cost=cost,
+        best_cost=best,
+        model_cost=float("nan"),
+        model_cost_se=float("nan"),
+        model_refit=i % 2 == 0,
+        diverged=math.isnan(cost),
+        n_transitions=50 * (i + 1),
+        t_model=0.5,
+        t_surface=1 / 3,
+        t_acquisition=2.0**-40,
+        t_rollout=0.01,
+        n_jl=7 * i,
+    )
+    base.update(kw)
+    return IterationRecord(**base)
+
+
+def handmade_trial() -> TrialResult:
+    """A trial with NaN costs, a diverged run, awkward floats and an infinite value."""
+    cfg = Config(task="point-mass", method="mbmf", F=5, seed=3, **TINY)
+    records = [
+        _record(0, 12.345678901234567, 12.345678901234567),
+        _record(0, float("nan"), 12.345678901234567),
+        _record(1, 3.0000000000000004, 3.0000000000000004, model_cost=float("inf")),
+        _record(2, 1e-17, 1e-17, model_cost=2.5, model_cost_se=0.1),
+    ]
+    return TrialResult(config=cfg, records=records)
+
+
+def tiny_trial(seed: int = 0, method: str = "mf", **kw) -> TrialResult:
+    return run_trial(Config(task="point-mass", method=method, seed=seed, **TINY, **kw))
+
+
+def test_round_trip_is_exact_including_nan():
+    trial = handmade_trial()
+    text = json.dumps(trial_to_dict(trial))  # through real JSON text, as stored
+    back = trial_from_dict(json.loads(text))
+    assert back.config == trial.config
+    assert comparable(back, timings=True) == comparable(trial, timings=True)
+    for a, b in zip(back.records, trial.records, strict=True):
+        for name in a.__dataclass_fields__:
+            x, y = getattr(a, name), getattr(b, name)
+            assert type(x) is type(y), name
+            if isinstance(x, float) and math.isnan(x):
+                assert math.isnan(y)
+            else:
+                assert x == y, name
+    # -0.0 and the last bits of every float survive.
+    assert math.copysign(1.0, back.records[0].theta[1]) == -1.0
+    assert back.records[0].theta[0] == 0.1 + 0.2
+
+
+def test_store_layout_save_load(tmp_path):
+    store = ResultStore(tmp_path)
+    trial = tiny_trial(seed=1)
+    assert not store.has(trial.config) and store.load(trial.config) is None
+    path = store.save(trial)
+    key = config_key(trial.config)
+    assert path == tmp_path / "point-mass" / "mf" / f"001-{key[:12]}.json.gz"
+    doc = json.loads(gzip.decompress(path.read_bytes()))
+    assert doc["key"] == key and doc["version"] == mbmf.__version__
+    assert doc["config"] == trial.config.to_dict()
+    assert store.has(trial.config)
+    assert comparable(store.load(trial.config), timings=True) == comparable(trial, timings=True)
+    assert store.configs() == [trial.config]
+    other = trial.config.replace(seed=2)
+    assert store.missing([trial.config, other, other]) == [other]
+    assert [p.name for p in path.parent.iterdir()] == [path.name]  # no temporary files left
+    # Saving the same trial again replaces the file by an identical one.
+    data = path.read_bytes()
+    store.save(trial)
+    assert path.read_bytes() == data
+
+
+def test_slugs_of_every_method(tmp_path):
+    store = ResultStore(tmp_path)
+    cfgs = [
+        Config(method="mf", seed=0),
+        Config(method="mb", seed=0),
+        Config(method="mb+mf", K=5, seed=12),
+        Config(method="mbmf", F=10, seed=0),
+    ]
+    names = [str(store.path(c).relative_to(tmp_path).parent) for c in cfgs]
+    assert names == ["point-mass/mf", "point-mass/mb", "point-mass/mb+mf-K5", "point-mass/mbmf-F10"]
+    assert store.path(cfgs[2]).name.startswith("012-")
+
+
+def test_key_depends_on_every_field_and_the_version():
+    bases = [
+        Config(task="point-mass", method="mbmf", F=5, seed=0),
+        Config(task="point-mass", method="mb+mf", K=5, seed=0),
+    ]
+    variants = list(bases) + [bases[0].replace(task="arm-push"), bases[0].replace(method="mb")]
+    for base in bases:
+        for f in fields(Config):
+            value = getattr(base, f.name)
+            if isinstance(value, int):
+                variants.append(base.replace(**{f.name: value + 1}))
+    distinct = {canonical_json(c.to_dict()): c for c in variants}
+    keys = {config_key(c) for c in distinct.values()}
+    assert len(keys) == len(distinct) > 2 * len(fields(Config)) - 4
+    assert len({config_key(bases[0], version=v) for v in ("0.0.0", "0.0.1", None)}) == 3
+    # Equal trials have equal keys (unused fields are normalised by Config).
+    assert config_key(Config(method="mf", F=7)) == config_key(Config(method="mf", F=1))
+
+
+def test_other_package_version_is_ignored(tmp_path, monkeypatch):
+    trial = tiny_trial()
+    ResultStore(tmp_path, version="0.0.1").save(trial)
+    store = ResultStore(tmp_path)
+    assert not store.has(trial.config)
+    assert store.load(trial.config) is None
+    assert store.configs() == [] and store.missing([trial.config]) == [trial.config]
+    (stale,) = store.stale()
+    assert stale.version == "0.0.1" and stale.reason == "other package version"
+    # The same holds when the package version itself changes.
+    ResultStore(tmp_path).save(trial)
+    monkeypatch.setattr(mbmf, "__version__", "99.0")
+    assert ResultStore(tmp_path).load(trial.config) is None
+    assert len(ResultStore(tmp_path).stale()) == 2
+
+
+def test_unreadable_file_is_ignored(tmp_path):
+    store = ResultStore(tmp_path)
+    trial = tiny_trial()
+    path = store.save(trial)
+    path.write_bytes(path.read_bytes()[:20])  # e.g. truncated by hand
+    assert store.load(trial.config) is None and store.configs() == []
+    assert store.stale()[0].reason == "unreadable"
+
+
+def test_failed_write_leaves_nothing(tmp_path, monkeypatch):
+    store = ResultStore(tmp_path)
+    trial = tiny_trial()
+
+    def broken_replace(src, dst):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr("mbmf.results.os.replace", broken_replace)
+    with pytest.raises(ResultStoreError, match="No space left"):
+        store.save(trial)
+    assert [p for p in tmp_path.rglob("*") if p.is_file()] == []
+
+
+def test_check_writable(tmp_path):
+    ResultStore(tmp_path / "new" / "folder").check_writable()
+    assert list((tmp_path / "new" / "folder").iterdir()) == []
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    with pytest.raises(ResultStoreError, match="cannot be written"):
+        ResultStore(blocker / "results").check_writable()
+    with pytest.raises(ResultStoreError, match="not a folder"):
+        ResultStore(blocker).check_writable()
+    assert blocker.read_text() == "not a folder"
+
+
+def test_frame(tmp_path):
+    store = ResultStore(tmp_path)
+    trials = [tiny_trial(seed=0), tiny_trial(seed=1, method="mbmf", F=1)]
+    for t in trials:
+        store.save(t)
+    frame = store.to_frame()
+    assert len(frame) == 2 * (TINY["n_init"] + TINY["iterations"])
+    for col in ["task", "method", "label", "F", "K", "seed", "iteration", "phase", "cost"]:
+        assert col in frame.columns
+    for col in ["best_cost", "model_cost", "t_model", "t_acquisition", "t_rollout", "key"]:
+        assert col in frame.columns
+    assert set(frame["label"]) == {"MF", "MBMF (F=1)"}
+    sub = frame[frame["seed"] == 1]
+    assert list(sub["best_cost"]) == [r.best_cost for r in trials[1].records]
+    assert len(results_frame([])) == 0
+    assert len(store.to_frame([trials[0].config])) == TINY["n_init"] + TINY["iterations"]
