@@ -39,11 +39,14 @@ def expected_improvement(
     return np.maximum(gap * cdf + std * pdf, 0.0)
 
 
-def propose(surface: ResponseSurface, maxfun: int) -> tuple[np.ndarray, DirectResult]:
+def propose(
+    surface: ResponseSurface, maxfun: int, batch: bool = True
+) -> tuple[np.ndarray, DirectResult]:
     """``theta' = argmax_theta EI(theta)`` over the policy box, found by DIRECT.
 
-    DIRECT works in the unit cube of the surface; every point of one DIRECT iteration is
-    scored in one batched call (and so is the prior mean ``J_L`` behind it).
+    DIRECT works in the unit cube of the surface; with ``batch`` every point of one DIRECT
+    iteration is scored in one call (and so is the prior mean ``J_L`` behind it), otherwise
+    one point at a time.
 
     Returns:
         ``(theta', result)`` with ``theta'`` of shape ``(d,)``.
@@ -53,6 +56,16 @@ def propose(surface: ResponseSurface, maxfun: int) -> tuple[np.ndarray, DirectRe
         mu, sd = surface.predict_unit(U)
         return -expected_improvement(mu, sd, surface.y_best)
 
+    def neg_ei_one(u: np.ndarray) -> float:
+        return float(neg_ei(u[None])[0])
+
     d = surface.lower.shape[0]
-    res = minimize(neg_ei, np.zeros(d), np.ones(d), maxfun=maxfun, vol_tol=0.0)
+    res = minimize(
+        neg_ei if batch else neg_ei_one,
+        np.zeros(d),
+        np.ones(d),
+        maxfun=maxfun,
+        vol_tol=0.0,
+        batch=batch,
+    )
     return surface.from_unit(res.x), res

@@ -128,7 +128,8 @@ def bench_scaling(task: Task, sizes: list[int], particles: list[int], inducing: 
             model = GPDynamics(max_points=n, restarts=0, max_iters=0, inducing=ind)
             model.fit(sub, np.random.default_rng(0))  # cost does not depend on the values
             for p in particles if n == sizes[len(sizes) // 2] else [particles[-2]]:
-                batch = max(1, 2048 // p)
+                # Enough policies to amortise the per-step overhead, few where one is slow.
+                batch = max(1, 2048 // p) if (ind or n <= 300) else 8
                 noise = draw_common_noise(np.random.default_rng(1), task.horizon, p, task.state_dim)
                 thetas = task.sample_theta(np.random.default_rng(2), batch)
                 jl = ModelCost(task, model, noise, cache=False)

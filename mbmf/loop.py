@@ -130,6 +130,7 @@ def run_trial(
     model_factory: Callable[[Config], DynamicsModel] | None = None,
     progress: bool = False,
     blas_threads: int | None = 1,
+    batched: bool = True,
 ) -> TrialResult:
     """Run one trial of ``config.method`` (Algorithm 1 and its baselines).
 
@@ -145,17 +146,20 @@ def run_trial(
             is the default: the GP matrices are small, trials run in parallel across
             processes, and a fixed thread count keeps results bit-identical between serial
             and parallel runs.
+        batched: evaluate all points of a DIRECT iteration (and so all their ``J_L``) in one
+            call. ``False`` evaluates one policy at a time: the same results, slower.
 
     Returns:
         The :class:`TrialResult` with one record per execution.
     """
+    args = (config, task, rng, prefix, model_factory, progress, batched)
     if blas_threads is None:
-        return _run_trial(config, task, rng, prefix, model_factory, progress)
+        return _run_trial(*args)
     with threadpool_limits(limits=blas_threads, user_api="blas"):
-        return _run_trial(config, task, rng, prefix, model_factory, progress)
+        return _run_trial(*args)
 
 
-def _run_trial(config, task, rng, prefix, model_factory, progress) -> TrialResult:
+def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> TrialResult:
     task = task if task is not None else make_task(config.task)
     entropy = int(rng.integers(2**63)) if rng is not None else config.seed
     streams = _Streams(entropy)
@@ -270,7 +274,7 @@ def _run_trial(config, task, rng, prefix, model_factory, progress) -> TrialResul
         if phase == "mb":
             # MB: the policy that minimises the model-based cost, found by DIRECT.
             t0 = time.perf_counter()
-            res = minimize(J_L, lo, hi, maxfun=config.direct_maxfun, vol_tol=0.0)
+            res = minimize(J_L, lo, hi, maxfun=config.direct_maxfun, vol_tol=0.0, batch=batched)
             theta_new, t_acq = res.x, time.perf_counter() - t0
         else:
             # Line 7: the response surface on D2, prior mean J_L (MBMF) or constant (MF).
@@ -285,7 +289,7 @@ def _run_trial(config, task, rng, prefix, model_factory, progress) -> TrialResul
             t_surface = time.perf_counter() - t0
             # Line 8: theta' = argmin of the acquisition (maximum expected improvement).
             t0 = time.perf_counter()
-            theta_new, _ = propose(surface, config.direct_maxfun)
+            theta_new, _ = propose(surface, config.direct_maxfun, batch=batched)
             t_acq = time.perf_counter() - t0
         theta_new = np.clip(theta_new, lo, hi)
         jl, jl_se = (

@@ -187,3 +187,22 @@ def test_config_normalises_unused_fields_and_labels():
     assert Config(method="mf", F=10, K=4).F == 1
     assert Config(method="MBMF", F=10).label == "MBMF (F=10)"
     assert Config(method="mb+mf", K=5).label == "MB+MF (K=5)"
+
+
+@pytest.mark.parametrize("method", ["mb", "mbmf"])
+def test_batching_does_not_change_results(method):
+    # Batched J_L (all points of a DIRECT iteration at once) against one policy at a time:
+    # the same computation in another order, so equal up to floating-point round-off.
+    cfg = Config(method=method, seed=4, **dict(TINY, gp_max_points=120, gp_inducing=30))
+    on, off = run_trial(cfg, batched=True), run_trial(cfg, batched=False)
+    for a, b in zip(on.records, off.records, strict=True):
+        np.testing.assert_allclose(a.theta, b.theta, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(a.cost, b.cost, rtol=1e-9)
+        np.testing.assert_allclose(a.model_cost, b.model_cost, rtol=1e-9, equal_nan=True)
+    assert on.records[-1].n_jl > 0
+
+
+def test_sparse_dynamics_model_runs_in_the_loop():
+    cfg = Config(method="mb", seed=1, **dict(TINY, gp_max_points=100, gp_inducing=20))
+    result = run_trial(cfg)
+    check_records(result, cfg)
