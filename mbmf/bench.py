@@ -302,6 +302,87 @@ def run_benchmark(quick: bool = False, log=print) -> dict:
     return result
 
 
+def to_markdown(r: dict) -> str:
+    """The benchmark's tables as Markdown (``docs/performance.md`` is made with this)."""
+    m = r["machine"]
+    blas = ", ".join(f"{b['internal_api']} {b['version']} ({b['architecture']})" for b in m["blas"])
+    s = r["settings"]
+    lines = [
+        f"Measured by `python -m mbmf.bench{' --quick' if r['quick'] else ''}` on "
+        f"{m['cpus']} CPUs ({m['processor']}), Python {m['python']}, BLAS: {blas}; every "
+        "number below comes from that one run, the hot path and BLAS on one thread.",
+        "",
+        "Settings (the package defaults, i.e. the paper-scale runs): "
+        f"{s['n_particles']} particles, DIRECT budget {s['direct_maxfun']}, dynamics GPs on "
+        f"at most {s['gp_max_points']} transitions with {s['gp_inducing']} inducing inputs "
+        "(0 = exact).",
+        "",
+        "## J_L against the straightforward GPy reference",
+        "",
+        "| dynamics model | points | particles | J_L fast (ms) | GPy reference (ms) "
+        "| speed-up | max rel. diff | hot path GFLOP/s | of GEMM |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for kind, j in r["jl"].items():
+        lines.append(
+            f"| {kind} | {j['n_points']} | {j['n_particles']} | {j['jl_fast_ms']:.2f} | "
+            f"{j['jl_reference_ms']:.1f} | {j['jl_speedup_vs_gpy']:.0f}x | "
+            f"{j['max_rel_diff']:.1e} | {j['hot_path_gflops']:.1f} | "
+            f"{j['hot_path_gflops'] / r['gemm_gflops']:.0%} |"
+        )
+    lines += [
+        "",
+        f"GEMM on this machine (fp64, one thread): {r['gemm_gflops']:.1f} GFLOP/s.",
+        "",
+        "## One iteration at the default settings",
+        "",
+        "| task | method | total (s) | model fit | surface fit | acquisition / search "
+        "| real system | J_L evaluated |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for task, its in r["iterations"].items():
+        for method, t in its.items():
+            lines.append(
+                f"| {task} | {method.upper()} | {t['total']:.2f} | {t['t_model']:.2f} | "
+                f"{t['t_surface']:.2f} | {t['t_acquisition']:.2f} | {t['t_rollout']:.3f} | "
+                f"{t['n_jl']:.0f} |"
+            )
+    lines += [
+        "",
+        "## How J_L's cost grows",
+        "",
+        "| model | transitions | particles | J_L per policy (ms) |",
+        "|---|---|---|---|",
+    ]
+    for row in r["scaling"]["rows"]:
+        lines.append(
+            f"| {row['model']} | {row['n_transitions']} | {row['n_particles']} | "
+            f"{row['jl_ms']:.2f} |"
+        )
+    lines += ["", "Fitted power laws (J_L time ~ transitions^a x particles^b):", ""]
+    for kind, law in r["scaling"]["power_laws"].items():
+        lines.append(
+            f"- {kind}: a = {law['exponent_in_transitions']:.2f}, "
+            f"b = {law['exponent_in_particles']:.2f}"
+        )
+    lines += [
+        "",
+        f"![J_L scaling](../figures/{r['plot']})",
+        "",
+        "## Sparse against exact dynamics GPs",
+        "",
+        "| task | model | points | fit (s) | one-step nRMSE | Spearman(J_L, true J) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for task, acc in r["sparse_accuracy"].items():
+        for kind, a in acc.items():
+            lines.append(
+                f"| {task} | {kind} | {a['n_points']} | {a['fit_s']:.1f} | "
+                f"{a['one_step_nrmse_mean']:.3f} | {a['spearman_jl_vs_true_cost']:.2f} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
 def _cpu_count() -> int:
     import os
 
@@ -316,10 +397,18 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--quick", action="store_true", help="small sizes, about a minute")
     parser.add_argument("--json", type=Path, help="write the results to this JSON file")
+    parser.add_argument("--markdown", type=Path, help="write the tables to this Markdown file")
+    parser.add_argument("--from-json", type=Path, help="do not measure: render this JSON")
     args = parser.parse_args(argv)
-    print(f"mbmf {mbmf.__version__} benchmark{' (quick)' if args.quick else ''}")
-    result = run_benchmark(quick=args.quick)
-    if args.json:
+    if args.from_json:
+        result = json.loads(args.from_json.read_text())
+    else:
+        print(f"mbmf {mbmf.__version__} benchmark{' (quick)' if args.quick else ''}")
+        result = run_benchmark(quick=args.quick)
+    if args.markdown:
+        args.markdown.write_text(to_markdown(result))
+        print(f"wrote {args.markdown}")
+    if args.json and not args.from_json:
         args.json.write_text(json.dumps(result, indent=2) + "\n")
         print(f"wrote {args.json}")
     return 0

@@ -262,6 +262,7 @@ def curve_stats(frame: pd.DataFrame, labels: Sequence[str] | None = None) -> pd.
     if missing:
         raise ValueError(f"no results for {missing}; the frame has {_label_order(frame)}")
     rows = frame[frame["label"].isin(labels)]
+    _final_stats(rows, str(rows["task"].iloc[0]))  # one configuration per label
     per_trial = rows.groupby(["label", "key", "iteration"], sort=False)["best_cost"].last()
     stats = (
         per_trial.groupby(level=["label", "iteration"])
@@ -426,7 +427,7 @@ def trajectories_figure(
     titles = [f"Trial {i + 1}" for i in range(n)] if titles is None else list(titles)
     styles = style(list(trials))
     optimal = _states(task, np.asarray(optimal_theta, dtype=float), seed)
-    fig = Figure(figsize=(3.2 * n, 3.6), layout="constrained")
+    fig = Figure(figsize=(3.2 * n, 4.1), layout="constrained")
     axes = fig.subplots(1, n, sharey=True, squeeze=False)[0]
     for i, ax in enumerate(axes):
         _draw_point_mass_arena(ax)
@@ -465,8 +466,12 @@ def filmstrip(
         task, env_kwargs={**task.env_kwargs, "width": int(width), "height": int(height)}
     )
     frames = rollout(sized, np.asarray(theta, dtype=float), seed=seed, render=True).frames
-    index = np.linspace(0, len(frames) - 1, n_frames).round().astype(int)
-    return frames[index]
+    return frames[_frame_steps(len(frames), n_frames)]
+
+
+def _frame_steps(n_available: int, n_frames: int) -> np.ndarray:
+    """Indices of ``n_frames`` frames evenly spaced over ``n_available`` (ends included)."""
+    return np.linspace(0, n_available - 1, n_frames).round().astype(int)
 
 
 def filmstrip_figure(
@@ -487,7 +492,8 @@ def filmstrip_figure(
         n_frames, width, height, seed: as in :func:`filmstrip`.
 
     Returns:
-        The figure: ``len(rows) x n_frames`` framed images, a row label on the left.
+        The figure: ``len(rows) x n_frames`` framed images, a row label on the left and
+        the control step of each column on top.
     """
     if not rows:
         raise ValueError("rows is empty")
@@ -498,6 +504,7 @@ def filmstrip_figure(
             arr = filmstrip(task, _theta_of(item), n_frames, width, height, seed=seed)
         strips[label] = arr
     ncols = max(len(a) for a in strips.values())
+    steps = _frame_steps(make_task(task).horizon + 1, ncols)
     h, w = next(iter(strips.values())).shape[1:3]
     fig = Figure(figsize=(1.8 * ncols, 1.8 * len(strips) * h / w + 0.3), layout="constrained")
     axes = fig.subplots(len(strips), ncols, squeeze=False)
@@ -508,6 +515,8 @@ def filmstrip_figure(
             ax.set_xticks([])
             ax.set_yticks([])
         axes[r][0].set_ylabel(label)
+    for c, ax in enumerate(axes[0]):
+        ax.set_title(f"step {steps[c]}", fontsize="small")
     return fig
 
 
@@ -550,7 +559,7 @@ def results_table(
     rows = []
     for label in labels:
         have = ours is not None and label in ours.index
-        mean, std = (ref.rows[label] if ref and label in ref.rows else (math.nan, math.nan))
+        mean, std = ref.rows[label] if ref and label in ref.rows else (math.nan, math.nan)
         rows.append(
             {
                 "label": label,
@@ -592,9 +601,7 @@ def _f(x: float) -> str:
 
 def _se_diff(stats: pd.DataFrame, a: str, b: str) -> float:
     """Standard error of ``mean_a - mean_b`` (a std of one trial counts as 0)."""
-    var = [
-        np.nan_to_num(stats.at[lab, "std"]) ** 2 / stats.at[lab, "n"] for lab in (a, b)
-    ]
+    var = [np.nan_to_num(stats.at[lab, "std"]) ** 2 / stats.at[lab, "n"] for lab in (a, b)]
     return float(math.sqrt(sum(var)))
 
 
