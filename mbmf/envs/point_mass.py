@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from mbmf.envs.base import MujocoTaskEnv
 from mbmf.task import Task
 
 __all__ = [
@@ -150,7 +151,7 @@ def point_mass_features(states: np.ndarray) -> np.ndarray:
     return np.concatenate([err, vel], axis=-1)
 
 
-class PointMassEnv(gym.Env):
+class PointMassEnv(MujocoTaskEnv):
     r"""A force-controlled 2-D point mass that must go round grey cylinders to reach a goal.
 
     ## Description
@@ -275,6 +276,12 @@ class PointMassEnv(gym.Env):
         "render_fps": int(round(1.0 / POINT_MASS_DT)),
     }
 
+    xml_path = POINT_MASS_XML
+    timestep = POINT_MASS_TIMESTEP
+    frame_skip = POINT_MASS_FRAME_SKIP
+    env_id = POINT_MASS_ID
+    action_help = "(force x, force y)"
+
     def __init__(
         self,
         render_mode: str | None = None,
@@ -282,34 +289,7 @@ class PointMassEnv(gym.Env):
         height: int = 480,
         reset_noise_scale: float = 0.0,
     ) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be None or one of {self.metadata['render_modes']}, "
-                f"got {render_mode!r}"
-            )
-        if not np.isfinite(reset_noise_scale) or reset_noise_scale < 0:
-            raise ValueError(f"reset_noise_scale must be >= 0, got {reset_noise_scale}")
-        self.model = mujoco.MjModel.from_xml_path(str(POINT_MASS_XML))
-        self.data = mujoco.MjData(self.model)
-        if abs(self.model.opt.timestep - POINT_MASS_TIMESTEP) > 1e-12:
-            raise RuntimeError("point_mass.xml timestep disagrees with POINT_MASS_TIMESTEP")
-        width, height = int(width), int(height)
-        if width < 1 or height < 1:
-            raise ValueError(f"render width and height must be positive, got {width}x{height}")
-        offw, offh = self.model.vis.global_.offwidth, self.model.vis.global_.offheight
-        if width > offw or height > offh:
-            raise ValueError(
-                f"render size {width}x{height} exceeds the model's off-screen buffer "
-                f"{offw}x{offh} (<visual><global offwidth offheight> in point_mass.xml); "
-                f"use width <= {offw} and height <= {offh}"
-            )
-        self.render_mode = render_mode
-        self.width, self.height = width, height
-        self.reset_noise_scale = float(reset_noise_scale)
-        self.frame_skip = POINT_MASS_FRAME_SKIP
-        self.dt = POINT_MASS_DT
-        self._renderer: mujoco.Renderer | None = None
-        self._camera = "top"
+        super().__init__(render_mode, width, height, reset_noise_scale)
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         high = np.array([POINT_MASS_ARENA_HALF_WIDTH] * 2 + [POINT_MASS_MAX_SPEED_BOUND] * 2)
@@ -338,57 +318,6 @@ class PointMassEnv(gym.Env):
         mujoco.mj_forward(self.model, self.data)
         obs = self._get_obs()
         return obs, self._info(obs)
-
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        """Apply the (clipped) normalised force for one control step of 0.05 s.
-
-        Args:
-            action: shape ``(2,)``, finite; clipped to ``[-1, 1]``.
-
-        Returns:
-            ``(obs (4,), reward = -l(obs), terminated = False, truncated = False, info)``.
-
-        Raises:
-            ValueError: if the action has the wrong shape or is not finite.
-        """
-        try:
-            a = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(
-                f"action must be a numeric array of shape (2,), got {action!r}"
-            ) from exc
-        if a.shape != (2,):
-            raise ValueError(f"action must have shape (2,) (force x, force y), got shape {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"action must be finite, got {a.tolist()}")
-        self.data.ctrl[:] = np.clip(a, -1.0, 1.0)
-        mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
-        obs = self._get_obs()
-        info = self._info(obs)
-        return obs, -info["cost"], False, False, info
-
-    def render(self) -> np.ndarray | None:
-        """Render the arena from the top-down camera.
-
-        Returns:
-            ``(height, width, 3)`` uint8 frame if ``render_mode == "rgb_array"``, else None.
-        """
-        if self.render_mode is None:
-            gym.logger.warn(
-                "render() called without a render_mode; pass render_mode='rgb_array' "
-                'to gymnasium.make("mbmf/PointMass-v0", ...)'
-            )
-            return None
-        if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.model, height=self.height, width=self.width)
-        self._renderer.update_scene(self.data, camera=self._camera)
-        return self._renderer.render().copy()
-
-    def close(self) -> None:
-        """Release the renderer (safe to call more than once)."""
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
 
     # ------------------------------------------------------------- helpers
     def _get_obs(self) -> np.ndarray:
