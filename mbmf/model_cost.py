@@ -45,7 +45,8 @@ class ModelCost:
         task: the task (start state, horizon, running cost, policy).
         model: a fitted :class:`~mbmf.models.base.DynamicsModel`.
         noise: ``(T, P, n)`` common random numbers (see :func:`draw_common_noise`).
-        max_rows: bound on ``batch * particles`` rows propagated at once (memory).
+        max_rows: bound on ``batch * particles`` rows propagated at once; blocks of about
+            a thousand rows keep the kernel matrices in cache (measured by ``mbmf.bench``).
         cache: keep every value computed (Remark 1).
     """
 
@@ -55,7 +56,7 @@ class ModelCost:
         model: DynamicsModel,
         noise: np.ndarray,
         *,
-        max_rows: int = 8192,
+        max_rows: int = 1024,
         cache: bool = True,
     ) -> None:
         T, P, n = noise.shape
