@@ -31,8 +31,8 @@ reproduce: setup
 	$(PY) -m mbmf reproduce
 
 lint: setup
-	$(VENV)/bin/ruff check mbmf tests
-	$(VENV)/bin/ruff format --check mbmf tests
+	$(VENV)/bin/ruff check mbmf tests scripts
+	$(VENV)/bin/ruff format --check mbmf tests scripts
 
 bench: setup
 	$(PY) -m mbmf.bench

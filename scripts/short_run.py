@@ -41,15 +41,19 @@ def main() -> None:
     cfgs = [Config(method=m, seed=s, **common, **x) for m, x in methods for s in range(a.trials)]
     t0 = time.perf_counter()
     out = Parallel(n_jobs=a.jobs)(delayed(one)(c) for c in cfgs)
-    print(f"{a.task}: {a.trials} trials x {a.iterations} iterations, "
-          f"total wall {time.perf_counter() - t0:.0f} s on {a.jobs} processes")
+    print(
+        f"{a.task}: {a.trials} trials x {a.iterations} iterations, "
+        f"total wall {time.perf_counter() - t0:.0f} s on {a.jobs} processes"
+    )
     print(f"{'method':14s} {'best cost (mean +- std)':>24s} {'s / iteration':>14s}")
-    for m, x in methods:
+    for m, _ in methods:
         rows = [o for o in out if o[0].method == m]
         final = np.array([o[1][-1] for o in rows])
         per_it = np.concatenate([o[3] for o in rows])
-        print(f"{rows[0][0].label:14s} {final.mean():12.2f} +- {final.std():6.2f} "
-              f"{per_it.mean():14.2f}")
+        print(
+            f"{rows[0][0].label:14s} {final.mean():12.2f} +- {final.std():6.2f} "
+            f"{per_it.mean():14.2f}"
+        )
 
 
 if __name__ == "__main__":

@@ -1,0 +1,36 @@
+"""Run the paper's trials seed by seed: every configuration of seed 0, then of seed 1, ...
+
+    python scripts/sweep_by_seed.py --task point-mass --seeds 0 30 --jobs 2
+
+Each finished trial is stored at once (``mbmf.results.ResultStore``), so the sweep can be
+stopped at any time and resumed; going seed by seed keeps the partial results balanced
+(every configuration has the same number of trials), which makes a partial table meaningful.
+``mbmf reproduce`` computes the same trials in another order.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from mbmf.experiments import paper_configs, run_sweep
+from mbmf.results import ResultStore
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--task", action="append", help="task (repeatable; default both)")
+    p.add_argument("--seeds", type=int, nargs=2, default=(0, 30), metavar=("FIRST", "STOP"))
+    p.add_argument("--jobs", type=int, default=2)
+    a = p.parse_args()
+    tasks = a.task or ["point-mass", "arm-push"]
+    store = ResultStore()
+    store.check_writable()
+    for seed in range(*a.seeds):
+        for task in tasks:
+            configs = paper_configs(task, trials=1, seed_start=seed)
+            run_sweep(configs, store, jobs=a.jobs, progress=False)
+            print(f"{task} seed {seed}: {len(configs)} configurations stored", flush=True)
+
+
+if __name__ == "__main__":
+    main()
