@@ -218,6 +218,12 @@ def plot_scaling(scaling: dict, path: Path) -> None:
             if r["model"] == kind and r["n_transitions"] == n_mid
         )
         axes[1].loglog(*zip(*pp, strict=True), style, label=f"{kind} GP ({n_mid} transitions)")
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
+
+    for ax, key in ((axes[0], "n_transitions"), (axes[1], "n_particles")):
+        ax.set_xticks(sorted({r[key] for r in rows}))
+        ax.xaxis.set_major_formatter(ScalarFormatter())
+        ax.xaxis.set_minor_formatter(NullFormatter())
     axes[0].set_xlabel("dynamics data set (transitions)")
     axes[1].set_xlabel("particles")
     for ax in axes:
@@ -402,6 +408,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.from_json:
         result = json.loads(args.from_json.read_text())
+        plot_scaling(result["scaling"], figures_dir() / result["plot"])
     else:
         print(f"mbmf {mbmf.__version__} benchmark{' (quick)' if args.quick else ''}")
         result = run_benchmark(quick=args.quick)
