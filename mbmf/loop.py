@@ -31,7 +31,14 @@ from mbmf.direct import minimize
 from mbmf.model_cost import ModelCost, draw_common_noise
 from mbmf.models import DynamicsModel, GPDynamics
 from mbmf.surface import ResponseSurface
-from mbmf.task import SimulationDivergedError, Task, make_task, register_task, rollout
+from mbmf.task import (
+    SimulationDivergedError,
+    Task,
+    make_task,
+    register_task,
+    rollout,
+    task_names,
+)
 from mbmf.types import Transitions
 
 __all__ = ["IterationRecord", "TrialResult", "run_trial", "run_task"]
@@ -161,6 +168,8 @@ def run_trial(
 
 def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> TrialResult:
     task = task if task is not None else make_task(config.task)
+    if rng is not None and prefix is not None:
+        raise ValueError("prefix= replays a trial of config.seed; it cannot be combined with rng=")
     entropy = int(rng.integers(2**63)) if rng is not None else config.seed
     streams = _Streams(entropy)
     method, F, K = config.method, config.F, config.K
@@ -196,8 +205,7 @@ def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> T
             if err.partial is not None and len(err.partial):
                 D1.append(err.partial)  # the finite transitions before the divergence
         D2_theta.append(np.asarray(theta, float))
-        finite = [c for c in D2_cost if np.isfinite(c)]
-        D2_cost.append(cost if not diverged else (max(finite) if finite else np.nan))
+        D2_cost.append(cost)  # NaN for a diverged run: penalised when the surface is fitted
         best = min(
             [r.best_cost for r in result.records[-1:] if np.isfinite(r.best_cost)]
             + ([cost] if np.isfinite(cost) else []),
@@ -241,7 +249,7 @@ def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> T
     for theta in task.sample_theta(streams(_INIT), config.n_init):
         observe(theta, 0, "init")
     # Lines 4-5: train the dynamics model on D1 and define J_L.
-    if config.uses_model and not (reuse and K > 0):
+    if config.uses_model and not (reuse and K > 0) and _phase(method, 1, K) != "bo":
         mark_refit(refit_model(0))
     elif reuse and K > 0:  # the replayed MB iterations carry MB's own model fits
         src = prefix.records[config.n_init - 1]
@@ -285,7 +293,7 @@ def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> T
                 prior=J_L if phase == "mbmf" else None,
                 restarts=config.surface_restarts,
             )
-            surface.fit(np.stack(D2_theta), np.asarray(D2_cost), streams(_SURFACE, it))
+            surface.fit(np.stack(D2_theta), _penalised(D2_cost), streams(_SURFACE, it))
             t_surface = time.perf_counter() - t0
             # Line 8: theta' = argmin of the acquisition (maximum expected improvement).
             t0 = time.perf_counter()
@@ -318,16 +326,32 @@ def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> T
 def run_task(task: Task, method: str = "mbmf", **fields) -> TrialResult:
     """Run one trial on a user's own :class:`~mbmf.task.Task` (registered under its name).
 
+    The registration lives in this process: for parallel sweeps (joblib, dask), register the
+    task in a module the workers import (``mbmf.task.register_task``).
+
     Example::
 
         task = mbmf.Task(name="my-task", make_env=..., horizon=50, ...)
         result = run_task(task, method="mbmf", F=5, iterations=20, seed=0)
     """
+    if task.name in task_names() and make_task(task.name) is not task:
+        log.warning("run_task: task name %r replaces a registered task", task.name)
     register_task(task.name, lambda: task)
     return run_trial(Config(task=task.name, method=method, **fields), task=task)
 
 
 # ---------------------------------------------------------------------- helpers
+def _penalised(costs: list[float]) -> np.ndarray:
+    """D2's costs with every diverged (NaN) run replaced by the worst finite cost so far."""
+    y = np.asarray(costs, dtype=float)
+    finite = np.isfinite(y)
+    if not finite.any():
+        raise RuntimeError(
+            "every rollout so far diverged: no finite cost to fit the response surface to"
+        )
+    return np.where(finite, y, y[finite].max())
+
+
 def _phase(method: str, it: int, K: int) -> str:
     if method == "mb" or (method == "mb+mf" and it <= K):
         return "mb"

@@ -121,8 +121,10 @@ class ResponseSurface:
     def fit(self, thetas: np.ndarray, costs: np.ndarray, rng: np.random.Generator) -> None:
         """Fit to D2 (Algorithm 1, line 7): ``thetas`` ``(N, d)``, ``costs`` ``(N,)``.
 
-        Hyperparameters are ML-II with the previous fit as one start (warm start) plus
-        ``restarts`` random starts from ``rng``; the best value snapshot is kept.
+        Hyperparameters are MAP (ML-II with the lengthscale prior) from GPy's default start,
+        the previous fit of this surface if refitted, and ``restarts`` random starts from
+        ``rng``; the best value snapshot is kept. (The loop builds a new surface each
+        iteration, for every method alike.)
         """
         thetas = np.atleast_2d(np.asarray(thetas, float))
         costs = np.asarray(costs, float).ravel()

@@ -17,6 +17,7 @@ the registered ones and :func:`rollout` for running a policy on the real system.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -33,6 +34,9 @@ __all__ = [
     "task_names",
     "rollout",
 ]
+
+
+log = logging.getLogger(__name__)
 
 
 class SimulationDivergedError(RuntimeError):
@@ -94,6 +98,18 @@ class Task:
         phi = np.asarray(self.features(s0[None]))
         if phi.ndim != 2 or phi.shape[0] != 1:
             raise ValueError(f"Task {self.name!r}: features must map (B, n) to (B, p)")
+        # The model-based cost calls both on (batch, particles, n) arrays.
+        S3 = np.broadcast_to(s0, (2, 3, s0.size))
+        if np.shape(self.features(S3)) != (2, 3, phi.shape[1]):
+            raise ValueError(
+                f"Task {self.name!r}: features must be batched over leading axes: "
+                f"(2, 3, n) -> (2, 3, p), got {np.shape(self.features(S3))}"
+            )
+        if np.shape(self.running_cost(S3)) != (2, 3):
+            raise ValueError(
+                f"Task {self.name!r}: running_cost must be batched over leading axes: "
+                f"(2, 3, n) -> (2, 3), got {np.shape(self.running_cost(S3))}"
+            )
         if lo.size != self.action_dim * phi.shape[1]:
             raise ValueError(
                 f"Task {self.name!r}: theta has {lo.size} entries but the policy needs "
@@ -212,9 +228,18 @@ def rollout(
     try:
         obs, _ = env.reset(seed=seed)
         T, n, m = task.horizon, task.state_dim, task.action_dim
+        if not np.allclose(obs, task.start_state, rtol=1e-6, atol=1e-8):
+            log.warning(
+                "%s: reset() returned %s but the task's start_state is %s; the model-based "
+                "cost starts its particles at start_state",
+                task.name,
+                np.asarray(obs).tolist(),
+                task.start_state.tolist(),
+            )
         states = np.empty((T + 1, n))
         actions = np.empty((T, m))
         states[0] = obs
+        n_steps = T
         frames = [env.render()] if render else []
         for k in range(T):
             a = task.policy(theta, states[k])
@@ -228,10 +253,12 @@ def rollout(
             states[k + 1] = obs
             if render:
                 frames.append(env.render())
-            if terminated and k + 1 < T:
-                # Absorbing end: hold the last state for the rest of the horizon.
+            if (terminated or truncated) and k + 1 < T:
+                # Absorbing end: the last state is held for the cost of the rest of the
+                # horizon; only the real transitions go to the dynamics data.
                 states[k + 2 :] = obs
-                actions[k + 1 :] = 0.0
+                actions[k + 1 :] = np.clip(0.0, task.action_low, task.action_high)
+                n_steps = k + 1
                 break
     finally:
         if own_env:
@@ -250,4 +277,5 @@ def rollout(
         costs=costs,
         cost=total,
         frames=np.asarray(frames) if render else None,
+        n_steps=n_steps,
     )

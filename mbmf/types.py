@@ -28,10 +28,14 @@ class Rollout:
     """``J(theta) = costs.sum()`` (Eq. 2)."""
     frames: np.ndarray | None = None
     """``(T + 1, H, W, 3)`` rendered frames, if requested."""
+    n_steps: int | None = None
+    """Steps the system really took (fewer than ``T`` if the episode ended early; the last
+    state is then held for the rest of the horizon's cost). ``None`` means all ``T``."""
 
     def transitions(self) -> Transitions:
-        """The transitions ``(s_k, a_k, s_{k+1})`` of this rollout (data set D1)."""
-        return Transitions(self.states[:-1], self.actions, self.states[1:])
+        """The real transitions ``(s_k, a_k, s_{k+1})`` of this rollout (data set D1)."""
+        k = self.actions.shape[0] if self.n_steps is None else self.n_steps
+        return Transitions(self.states[:k], self.actions[:k], self.states[1 : k + 1])
 
 
 @dataclass(frozen=True)

@@ -206,3 +206,46 @@ def test_sparse_dynamics_model_runs_in_the_loop():
     cfg = Config(method="mb", seed=1, **dict(TINY, gp_max_points=100, gp_inducing=20))
     result = run_trial(cfg)
     check_records(result, cfg)
+
+
+def test_first_rollout_diverging_does_not_break_bo_methods():
+    # Seed 2: the first initial policy of the cart diverges (no finite cost yet to penalise
+    # it with); the surface uses the worst finite cost once there is one.
+    task = cart_task(blow_up=True)
+    for method in ("mf", "mbmf"):
+        result = run_task(task, method=method, seed=2, **dict(TINY, n_init=4, iterations=2))
+        assert result.records[0].diverged
+        assert np.isfinite(result.final_cost)
+
+
+class EarlyEnd(Cart):
+    """Ends the episode once the cart passes x = 0.05."""
+
+    def step(self, a):
+        obs, r, _, trunc, info = super().step(a)
+        return obs, r, bool(obs[0] > 0.05), trunc, info
+
+
+def test_early_termination_holds_state_for_cost_but_not_for_dynamics_data():
+    task = dataclasses.replace(cart_task(), name="cart-end", make_env=lambda **kw: EarlyEnd(**kw))
+    ro = mbmf.rollout(task, np.array([3.0, 0.0, 3.0]))
+    assert ro.n_steps < task.horizon
+    assert len(ro.transitions()) == ro.n_steps
+    np.testing.assert_array_equal(
+        ro.states[ro.n_steps :],
+        np.broadcast_to(ro.states[ro.n_steps], (task.horizon + 1 - ro.n_steps, 2)),
+    )
+    np.testing.assert_allclose(ro.cost, ((ro.states[1:, 0] - 1.0) ** 2).sum())
+
+
+def test_task_rejects_unbatched_callbacks():
+    with pytest.raises(ValueError, match="running_cost must be batched"):
+        dataclasses.replace(cart_task(), running_cost=lambda S: (S[:, 0] - 1.0) ** 2)
+
+
+def test_prefix_and_rng_cannot_be_combined():
+    mb = run_trial(Config(method="mb", seed=0, **TINY))
+    with pytest.raises(ValueError, match="rng"):
+        run_trial(
+            Config(method="mb+mf", K=1, seed=0, **TINY), prefix=mb, rng=np.random.default_rng(0)
+        )
