@@ -4,7 +4,7 @@
 
     mbmf run --task point-mass --method mbmf --F 10 --trials 30 [--jobs 2]
     mbmf status
-    mbmf reproduce [--jobs N] [--scheduler tcp://host:8786] [--no-notebooks]
+    mbmf reproduce [--jobs N] [--scheduler tcp://host:8786] [--no-notebooks] [--no-sweep]
 
 Every setting of :class:`mbmf.config.Config` has an option (defaults: ``Config``'s).
 Invalid input is reported as ``mbmf: error: ...`` on stderr with exit status 2, before
@@ -128,6 +128,12 @@ def build_parser() -> argparse.ArgumentParser:
         "reproduce", help="run every missing paper trial, then every notebook (papermill)"
     )
     rep.add_argument("--no-notebooks", action="store_true", help="do not run the notebooks")
+    rep.add_argument(
+        "--no-sweep",
+        action="store_true",
+        help="do not compute the paper set first: run the notebooks with their committed "
+        "parameters (the trials they need that are missing are still computed)",
+    )
     _add_parallel(rep)
     _add_common(rep)
     return parser
@@ -216,26 +222,35 @@ def _run(args) -> int:
 
 
 def _status(args) -> int:
-    from mbmf.experiments import PAPER, paper_configs
+    from mbmf.experiments import PAPER, compute_projection, paper_configs
 
     store = _store(args)
     stored = store.configs()
-    keys = {store.key(c) for c in stored}
     print(f"results folder: {_display(store.root)} (mbmf {store.version})")
     print(f"stored trials: {len(stored)}")
     paper_keys = set()
+    projected, unknown = 0.0, 0
     for task in PAPER:
         configs = paper_configs(task)
         paper_keys |= {store.key(c) for c in configs}
         print(f"\npaper set, {task} ({configs[0].iterations} iterations):")
-        by_label: dict[str, list[int]] = {}
-        for c in configs:
-            count = by_label.setdefault(c.label, [0, 0])
-            count[0] += store.key(c) in keys
-            count[1] += 1
-        for label, (have, want) in by_label.items():
-            mark = "complete" if have == want else f"missing {want - have}"
-            print(f"  {label:<14} {have:>3}/{want:<3} {mark}")
+        for row in compute_projection(store, configs).itertuples():
+            want = row.stored + row.missing
+            mark = "complete" if row.missing == 0 else f"missing {row.missing}"
+            per = row.seconds_per_trial
+            cost = f"{per:7.1f} core-s per trial" if np.isfinite(per) else ""
+            print(f"  {row.label:<14} {row.stored:>3}/{want:<3} {mark:<11} {cost}".rstrip())
+            if row.missing and np.isfinite(per):
+                projected += row.projected_seconds
+            elif row.missing:
+                unknown += row.missing
+    if projected or unknown:
+        hours = projected / 3600
+        text = f"\nthe missing paper trials: about {hours:.1f} core-hours"
+        text += f" ({hours / 2:.1f} h on 2 cores), from the stored trials' compute"
+        if unknown:
+            text += f"; {unknown} more of configurations with no stored trial yet"
+        print(text)
     others: dict[tuple, int] = {}
     for c in stored:
         if store.key(c) not in paper_keys:
@@ -277,24 +292,27 @@ def _optimal_policies(store) -> list[dict]:
 
 
 def _reproduce(args) -> int:
-    from mbmf.experiments import PAPER, optimal_policy, paper_configs, run_sweep
+    from mbmf.experiments import PAPER, PAPER_TRIALS, optimal_policy, paper_configs, run_sweep
     from mbmf.paths import notebooks_dir
 
     _check_parallel(args)
     store = _store(args)
     store.check_writable()
-    client = _client(args)
-    configs = [c for task in PAPER for c in paper_configs(task)]
-    try:
-        missing = store.missing(configs)
-        print(f"paper set: {len(configs) - len(missing)}/{len(configs)} trials stored")
-        run_sweep(configs, store, jobs=args.jobs, scheduler=client, progress=not args.no_progress)
-    finally:
-        if client is not None:
-            client.close()
-    for task in PAPER:
-        opt = optimal_policy(task, store=store)
-        print(f"optimal policy of {task} (true-system search): J = {opt.cost:.4f}")
+    if not args.no_sweep:
+        client = _client(args)
+        configs = [c for task in PAPER for c in paper_configs(task)]
+        try:
+            missing = store.missing(configs)
+            print(f"paper set: {len(configs) - len(missing)}/{len(configs)} trials stored")
+            run_sweep(
+                configs, store, jobs=args.jobs, scheduler=client, progress=not args.no_progress
+            )
+        finally:
+            if client is not None:
+                client.close()
+        for task in PAPER:
+            opt = optimal_policy(task, store=store)
+            print(f"optimal policy of {task} (true-system search): J = {opt.cost:.4f}")
     if args.no_notebooks:
         return 0
     notebooks = sorted(notebooks_dir().glob("*.ipynb")) if notebooks_dir().is_dir() else []
@@ -305,10 +323,19 @@ def _reproduce(args) -> int:
 
     failed = []
     for path in notebooks:
-        print(f"running {_display(path)}", flush=True)
+        # After the sweep every notebook shows the paper's 30 trials per configuration.
+        wanted = {} if args.no_sweep else {"trials": PAPER_TRIALS}
+        declared = papermill.inspect_notebook(str(path))
+        parameters = {k: v for k, v in wanted.items() if k in declared}
+        shown = "".join(f" -p {k} {v}" for k, v in parameters.items())
+        print(f"running {_display(path)}{shown}", flush=True)
         try:
             papermill.execute_notebook(
-                str(path), str(path), cwd=str(notebooks_dir()), progress_bar=not args.no_progress
+                str(path),
+                str(path),
+                parameters=parameters,
+                cwd=str(notebooks_dir()),
+                progress_bar=not args.no_progress,
             )
         except Exception as err:  # noqa: BLE001  (report every failing notebook)
             print(f"mbmf: error: {path.name} failed: {type(err).__name__}: {err}", file=sys.stderr)

@@ -33,6 +33,8 @@ __all__ = [
     "PaperSet",
     "SchedulerError",
     "SweepError",
+    "compute_projection",
+    "compute_seconds",
     "connect",
     "optimal_policy",
     "paper_configs",
@@ -484,3 +486,52 @@ def summary_table(
     table["_method"] = table["method"].map(_METHOD_ORDER)
     table = table.sort_values(["_task", "_method", "K", "F"], kind="stable")
     return table[columns].reset_index(drop=True)
+
+
+# ------------------------------------------------------------------ compute
+def compute_seconds(result: TrialResult) -> float:
+    """Seconds of computation of one trial: model fits, surface fits, acquisition and
+    rollouts (the ``t_*`` fields of its records). For MB+MF(K) only what it computed itself
+    counts, not the first ``K`` iterations replayed from the MB trial of its seed."""
+    K = result.config.K if result.config.method == "mb+mf" else -1
+    return float(
+        sum(
+            r.t_model + r.t_surface + r.t_acquisition + r.t_rollout
+            for r in result.records
+            if r.iteration > K
+        )
+    )
+
+
+def compute_projection(store: ResultStore, configs: Iterable[Config]) -> pd.DataFrame:
+    """What the trials ``configs`` cost and will cost, from the stored ones.
+
+    Returns:
+        One row per task and label: ``stored``, ``missing`` (trials), ``seconds_per_trial``
+        (mean :func:`compute_seconds` of the stored trials, NaN if none) and
+        ``projected_seconds`` (``missing * seconds_per_trial``): core-seconds, as trials run
+        on one BLAS thread each.
+    """
+    rows: dict[tuple[str, str], dict] = {}
+    for c in configs:
+        row = rows.setdefault((c.task, c.label), {"stored": 0, "missing": 0, "seconds": []})
+        result = store.load(c)
+        if result is None:
+            row["missing"] += 1
+        else:
+            row["stored"] += 1
+            row["seconds"].append(compute_seconds(result))
+    out = []
+    for (task, label), row in rows.items():
+        per = float(np.mean(row["seconds"])) if row["seconds"] else float("nan")
+        out.append(
+            {
+                "task": task,
+                "label": label,
+                "stored": row["stored"],
+                "missing": row["missing"],
+                "seconds_per_trial": per,
+                "projected_seconds": row["missing"] * per if row["missing"] else 0.0,
+            }
+        )
+    return pd.DataFrame(out)

@@ -137,8 +137,9 @@ def test_status_counts_paper_trials(tmp_path, capsys, monkeypatch):
     store.save(fake)
     assert main(["status", "--results", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert re.search(r"^ +MF +1/30 +missing 29$", out, re.M)
+    assert re.search(r"^ +MF +1/30 +missing 29 +[0-9.]+ core-s per trial$", out, re.M)
     assert re.search(r"^ +MB +0/30 +missing 30$", out, re.M)
+    assert re.search(r"missing paper trials: about [0-9.]+ core-hours .*; 480 more of", out)
 
 
 def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypatch):
@@ -178,13 +179,27 @@ def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypat
         "display_name": "Python 3",
         "language": "python",
     }
-    nb.cells = [nbformat.v4.new_code_cell("open('ran.txt', 'w').write('ok')\nprint(6 * 7)")]
+    parameters = nbformat.v4.new_code_cell("trials = 1")
+    parameters.metadata["tags"] = ["parameters"]
+    nb.cells = [
+        parameters,
+        nbformat.v4.new_code_cell("open('ran.txt', 'w').write('ok')\nprint(6 * 7, trials)"),
+    ]
     nbformat.write(nb, notebooks / "demo.ipynb")
     assert main(args) == 0
-    assert "paper set: 4/4 trials stored" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "paper set: 4/4 trials stored" in out
+    assert "running notebooks/demo.ipynb -p trials 30" in out or "-p trials 30" in out
     assert (notebooks / "ran.txt").read_text() == "ok"
     executed = nbformat.read(notebooks / "demo.ipynb", as_version=4)
-    assert executed.cells[0].outputs[0]["text"].strip() == "42"
+    # After the sweep a notebook is run with the paper's number of trials.
+    assert executed.cells[-1].outputs[0]["text"].strip() == "42 30"
+    # --no-sweep: nothing computed first, the notebook runs with its own parameters.
+    nbformat.write(nb, notebooks / "demo.ipynb")
+    assert main([*args, "--no-sweep"]) == 0
+    assert "paper set" not in capsys.readouterr().out
+    executed = nbformat.read(notebooks / "demo.ipynb", as_version=4)
+    assert executed.cells[-1].outputs[0]["text"].strip() == "42 1"
 
     # A failing notebook is reported (exit status 1) after the others have run.
     nb.cells = [nbformat.v4.new_code_cell("raise ValueError('boom')")]

@@ -316,3 +316,29 @@ def mbmf_task_params(name: str) -> int:
     from mbmf.task import make_task
 
     return make_task(name).n_params
+
+
+def test_compute_seconds_and_projection(reference, tmp_path):
+    results, store = reference
+    by_label = {r.config.label: r for r in results}
+    mbmf_trial = by_label["MBMF (F=1)"]
+    total = sum(r.t_model + r.t_surface + r.t_acquisition + r.t_rollout for r in mbmf_trial.records)
+    assert experiments.compute_seconds(mbmf_trial) == pytest.approx(total)
+    assert total > 0
+    # MB+MF(K) counts only what it computed after the replayed MB prefix.
+    mixed = by_label["MB+MF (K=1)"]
+    own = sum(
+        r.t_model + r.t_surface + r.t_acquisition + r.t_rollout
+        for r in mixed.records
+        if r.iteration > 1
+    )
+    assert experiments.compute_seconds(mixed) == pytest.approx(own)
+    wanted = [*CONFIGS, tiny("mf", 2), tiny("mf", 3)]
+    table = experiments.compute_projection(store, wanted).set_index("label")
+    assert table.loc["MF", "stored"] == 2 and table.loc["MF", "missing"] == 2
+    per_mf = np.mean([experiments.compute_seconds(r) for r in results if r.config.method == "mf"])
+    assert table.loc["MF", "seconds_per_trial"] == pytest.approx(per_mf)
+    assert table.loc["MF", "projected_seconds"] == pytest.approx(2 * per_mf)
+    assert table.loc["MB", "projected_seconds"] == 0.0
+    empty = experiments.compute_projection(ResultStore(tmp_path), [tiny("mf", 0)])
+    assert empty["missing"].tolist() == [1] and np.isnan(empty["seconds_per_trial"][0])

@@ -1,0 +1,220 @@
+"""What the notebooks of ``notebooks/`` share: parameter checks and "stored or computed" results.
+
+A notebook of a figure or table is a cell of parameters (tagged ``parameters``, so papermill
+can override them: ``papermill notebooks/fig3.ipynb out.ipynb -p F 10``), one call of
+:func:`check` on them, one call of :func:`results` for the trials the figure needs, and the
+plot from :mod:`mbmf.plots`. A bad parameter stops the notebook at :func:`check` with a
+:class:`ParameterError` that names it; trials that are not stored are computed (with a
+progress bar) and stored, so ``-p F 3`` works like ``-p F 10``.
+
+Example::
+
+    p = check(task="arm-push", trials=5, iterations=20, F=10, K=15, seed=0, jobs=1)
+    frame = results(p["task"], ["MF", "MB", "MBMF (F=10)"], trials=p["trials"], ...)
+"""
+
+from __future__ import annotations
+
+import numbers
+import re
+from collections.abc import Sequence
+
+import pandas as pd
+
+from mbmf.config import Config, ConfigError
+from mbmf.experiments import PAPER, run_sweep, summary_table
+from mbmf.results import ResultStore, results_frame
+
+__all__ = [
+    "FIGURES",
+    "ParameterError",
+    "check",
+    "config_of",
+    "configs_of",
+    "describe",
+    "figure_name",
+    "final_costs",
+    "results",
+]
+
+
+class ParameterError(ValueError):
+    """A notebook parameter has the wrong type or value."""
+
+
+# name -> (smallest value, what it is); each is an integer parameter.
+_INTEGERS: dict[str, tuple[int, str]] = {
+    "trials": (1, "trials per configuration"),
+    "iterations": (1, "iterations per trial"),
+    "seed": (0, "seed of the first trial"),
+    "F": (1, "MBMF's model-refit period"),
+    "K": (1, "MB+MF's switch point"),
+    "n_frames": (1, "frames per filmstrip"),
+    "budget": (1, "rollouts of the true-system policy search"),
+    "n_particles": (1, "particles of J_L"),
+    "direct_maxfun": (1, "DIRECT evaluations per policy search"),
+    "trial": (0, "seed of the trial shown"),
+    "panels": (1, "trials shown"),
+}
+_LISTS = {"Fs": "F", "Ks": "K", "seeds": "seed"}
+
+
+def _integer(name: str, value, low: int, what: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ParameterError(
+            f"parameter {name} ({what}) must be an integer; got {value!r} ({type(value).__name__})"
+        )
+    if value < low:
+        raise ParameterError(f"parameter {name} ({what}) must be at least {low}; got {value}")
+    return int(value)
+
+
+def check(**params) -> dict:
+    """Check a notebook's parameters; return them (integers as ``int``, lists as tuples).
+
+    Known names: ``task`` (one of the paper's tasks), ``jobs`` (a positive integer or -1),
+    the integers of ``_INTEGERS`` (``trials``, ``iterations``, ``seed``, ``F``, ``K``,
+    ``n_frames``, ``budget``, ...) and the lists ``Fs``, ``Ks`` and ``seeds`` of them.
+    ``K`` (and every entry of ``Ks``) must also be below ``iterations`` when both are given.
+
+    Raises:
+        ParameterError: naming the first bad parameter, its value and what is allowed.
+    """
+    out: dict = {}
+    for name, value in params.items():
+        if name == "task":
+            if not isinstance(value, str) or value not in PAPER:
+                raise ParameterError(
+                    f"parameter task must be one of {', '.join(map(repr, PAPER))}; got {value!r}"
+                )
+            out[name] = value
+        elif name == "jobs":
+            if value == -1 and not isinstance(value, bool):
+                out[name] = -1
+            else:
+                out[name] = _integer(name, value, 1, "worker processes, or -1 for every CPU")
+        elif name in _INTEGERS:
+            out[name] = _integer(name, value, *_INTEGERS[name])
+        elif name in _LISTS:
+            single = _LISTS[name]
+            if isinstance(value, str) or not isinstance(value, Sequence) or len(value) == 0:
+                raise ParameterError(
+                    f"parameter {name} must be a non-empty list of integers; got {value!r} "
+                    f"(papermill takes a list as YAML: -y '{name}: [1, 5]')"
+                )
+            low, what = _INTEGERS[single]
+            out[name] = tuple(_integer(f"{name}[{i}]", v, low, what) for i, v in enumerate(value))
+        else:
+            raise ParameterError(f"unknown parameter {name!r}")
+    if "iterations" in out:
+        ks = [("K", out["K"])] if "K" in out else []
+        ks += [(f"Ks[{i}]", k) for i, k in enumerate(out.get("Ks", ()))]
+        for name, k in ks:
+            if k >= out["iterations"]:
+                raise ParameterError(
+                    f"parameter {name} (MB+MF's switch point) must be below iterations "
+                    f"({out['iterations']}); got {k}"
+                )
+    return out
+
+
+_LABEL = re.compile(r"^(MF|MB|MB\+MF|MBMF)(?: \(([KF])=(\d+)\))?$")
+
+
+def config_of(task: str, label: str, **settings) -> Config:
+    """The configuration of a method label (``"MF"``, ``"MB"``, ``"MB+MF (K=5)"``,
+    ``"MBMF (F=10)"``) on ``task``; ``settings`` are the other :class:`Config` fields."""
+    m = _LABEL.match(label)
+    if m is None:
+        raise ParameterError(f"unknown method label {label!r}")
+    method, which, value = m.groups()
+    expected = {"MB+MF": "K", "MBMF": "F"}.get(method)
+    if which != expected:
+        raise ParameterError(f"unknown method label {label!r}")
+    extra = {which: int(value)} if which else {}
+    try:
+        return Config(task=task, method=method.lower(), **extra, **settings)
+    except ConfigError as err:
+        raise ParameterError(str(err)) from err
+
+
+def configs_of(
+    task: str, labels: Sequence[str], *, trials: int, seed: int = 0, **settings
+) -> list[Config]:
+    """Configurations of ``labels`` on ``task`` for the seeds ``seed .. seed + trials - 1``."""
+    return [
+        config_of(task, label, seed=s, **settings)
+        for label in labels
+        for s in range(seed, seed + trials)
+    ]
+
+
+def results(
+    task: str,
+    labels: Sequence[str],
+    *,
+    trials: int,
+    iterations: int,
+    seed: int = 0,
+    jobs: int = 1,
+    store: ResultStore | None = None,
+    progress: bool = True,
+    **settings,
+) -> pd.DataFrame:
+    """The stored results of ``labels`` (``trials`` seeds from ``seed``), computing and storing
+    the missing trials first (:func:`mbmf.experiments.run_sweep`, with a progress bar).
+
+    Returns:
+        A frame of :func:`mbmf.results.results_frame`: one row per trial and execution.
+    """
+    store = ResultStore() if store is None else store
+    configs = configs_of(task, labels, trials=trials, seed=seed, iterations=iterations, **settings)
+    return results_frame(run_sweep(configs, store, jobs=jobs, progress=progress))
+
+
+def describe(frame: pd.DataFrame) -> str:
+    """One deterministic line on what a results frame holds, e.g.
+    ``"point-mass, 25 iterations: 4 configurations x 5 trials (seeds 0-4)"``."""
+    if frame.empty:
+        return "no results"
+    tasks = ", ".join(sorted(frame["task"].unique()))
+    its = sorted(frame["iterations"].unique())
+    per = frame.groupby("label")["seed"].nunique()
+    seeds = sorted(frame["seed"].unique())
+    span = f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}-{seeds[-1]}"
+    n = f"{per.iloc[0]}" if per.nunique() == 1 else f"{per.min()} to {per.max()}"
+    its_text = ", ".join(str(i) for i in its)
+    return f"{tasks}, {its_text} iterations: {len(per)} configurations x {n} trials ({span})"
+
+
+def final_costs(frame: pd.DataFrame) -> pd.DataFrame:
+    """Mean and standard deviation (``ddof=1``) over trials of the final best cost, and the
+    number of trials, per configuration (rounded to 2 decimals; index: the label)."""
+    table = summary_table(frame)[["label", "mean", "std", "n"]].set_index("label")
+    return table.round(2)
+
+
+FIGURES: dict[str, dict] = {
+    "fig1": {"task": "point-mass", "iterations": 25, "F": 10, "K": 5, "seed": 0},
+    "fig2": {"iterations": 25, "F": 10, "seed": 0, "budget": 6000},
+    "fig3": {"task": "arm-push", "iterations": 20, "F": 1, "K": 15, "seed": 0},
+    "fig4": {"iterations": 20, "F": 1, "trial": 0, "n_frames": 6},
+    "fig5": {"task": "point-mass", "iterations": 25, "Ks": (5, 10, 15, 20), "seed": 0},
+    "fig6": {"task": "point-mass", "iterations": 25, "Fs": (1, 5, 10), "seed": 0},
+    "fig7": {"task": "arm-push", "iterations": 20, "Ks": (5, 10, 15), "seed": 0},
+    "fig8": {"task": "arm-push", "iterations": 20, "Fs": (1, 5, 10), "seed": 0},
+}
+"""The paper's settings of each figure (besides the number of trials)."""
+
+
+def figure_name(figure: str, params: dict) -> str:
+    """``figure`` (e.g. ``"fig3"``) when ``params`` hold the paper's settings of it
+    (:data:`FIGURES`; the number of trials aside), else ``figure`` followed by the settings
+    that differ (``"fig3-F10"``), so a run with other settings keeps the paper's figure."""
+    paper = FIGURES[figure]
+    parts = []
+    for name, value in params.items():
+        if name in paper and value != paper[name]:
+            text = "_".join(map(str, value)) if isinstance(value, tuple) else str(value)
+            parts.append(f"{name}{text}")
+    return "-".join([figure, *parts])

@@ -1,0 +1,283 @@
+"""Write the notebooks of ``notebooks/`` (unexecuted) from the cells below.
+
+    python scripts/make_notebooks.py [--trials N]
+    python -m mbmf reproduce --no-sweep      # then execute them against the stored results
+
+The notebooks are the package's face and are committed executed; this script keeps their
+structure uniform (a title, a ``parameters`` cell, one check-and-load cell, the figure, a
+few sentences). Edit the cells here and rerun it rather than editing a notebook by hand.
+``--trials`` is the committed default of every notebook's ``trials`` parameter: the number
+of trials per configuration held by the committed results (the paper: 30).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import nbformat
+from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
+
+ROOT = Path(__file__).resolve().parent.parent
+
+IMPORTS = """\
+from mbmf import notebook, plots
+from mbmf.experiments import optimal_policy"""
+
+TRIALS_NOTE = (
+    "`trials` is the number of trials per configuration (seeds `seed` .. `seed + trials - 1`); "
+    "the paper used 30. Trials that are not stored are computed (with a progress bar) and "
+    "stored, so any setting works: `papermill {nb} out.ipynb {example}`."
+)
+
+
+def curves(fig: str, title: str, task: str, about: str, labels: str, band: bool, **p) -> list:
+    params = {"task": repr(task), **p, "jobs": "1"}
+    check_args = ", ".join(f"{k}={k}" for k in params)
+    band_arg = "" if band else ", band=False"
+    return [
+        new_markdown_cell(f"# {title}\n\n{about}"),
+        _parameters(params),
+        new_code_cell(
+            f"{IMPORTS}\n\n"
+            f"p = notebook.check({check_args})\n"
+            f"labels = {labels}\n"
+            'frame = notebook.results(\n    p["task"], labels, trials=p["trials"], '
+            'iterations=p["iterations"], seed=p["seed"], jobs=p["jobs"]\n)\n'
+            "print(notebook.describe(frame))"
+        ),
+        new_code_cell(
+            f'fig = plots.learning_curves(frame, labels, title=p["task"]{band_arg})\n'
+            f'plots.save(fig, notebook.figure_name("{fig}", p))\n'
+            "fig"
+        ),
+        new_markdown_cell(
+            "The final best cost of each configuration (mean, standard deviation over trials, "
+            "number of trials):"
+        ),
+        new_code_cell("notebook.final_costs(frame)"),
+    ]
+
+
+def _parameters(params: dict) -> nbformat.NotebookNode:
+    cell = new_code_cell("\n".join(f"{k} = {v}" for k, v in params.items()))
+    cell.metadata["tags"] = ["parameters"]
+    return cell
+
+
+LEARNING = (
+    "The cost of the best policy run so far against the iteration (one iteration is one "
+    "execution on the real system; iteration 0 is the best of the three initial policies "
+    "that every method of a trial shares)."
+)
+
+
+def notebooks(trials: int) -> dict[str, list]:
+    t = str(trials)
+    nbs = {
+        "fig1": curves(
+            "fig1",
+            "Figure 1: point mass, learning curves",
+            "point-mass",
+            f"{LEARNING} Mean over trials with a band of one standard deviation, for MF, MB, "
+            "MB+MF (K) and MBMF (F), as the paper's Fig. 1 (Section 6.2).\n\n"
+            + TRIALS_NOTE.format(nb="notebooks/fig1.ipynb", example="-p F 5"),
+            '["MF", "MB", f"MB+MF (K={p[\'K\']})", f"MBMF (F={p[\'F\']})"]',
+            True,
+            trials=t,
+            iterations="25",
+            seed="0",
+            F="10",
+            K="5",
+        ),
+        "fig3": curves(
+            "fig3",
+            "Figure 3: arm push, learning curves",
+            "arm-push",
+            f"{LEARNING} Mean over trials with a band of one standard deviation, for MBMF (F), "
+            "MB+MF (K), MB and MF, as the paper's Fig. 3 (Section 6.3; 20 iterations).\n\n"
+            + TRIALS_NOTE.format(nb="notebooks/fig3.ipynb", example="-p F 10"),
+            '[f"MBMF (F={p[\'F\']})", f"MB+MF (K={p[\'K\']})", "MB", "MF"]',
+            True,
+            trials=t,
+            iterations="20",
+            seed="0",
+            F="1",
+            K="15",
+        ),
+    }
+    K_TITLE, F_TITLE = "switching point K of MB+MF", "prior update frequency F of MBMF"
+    sweeps = [
+        ("fig5", "point-mass", f"Figure 5: point mass, {K_TITLE}", "Ks", "[5, 10, 15, 20]", 25),
+        ("fig6", "point-mass", f"Figure 6: point mass, {F_TITLE}", "Fs", "[1, 5, 10]", 25),
+        ("fig7", "arm-push", f"Figure 7: arm push, {K_TITLE}", "Ks", "[5, 10, 15]", 20),
+        ("fig8", "arm-push", f"Figure 8: arm push, {F_TITLE}", "Fs", "[1, 5, 10]", 20),
+    ]
+    for fig, task, title, name, values, iterations in sweeps:
+        what = (
+            "switching points K (MB for K iterations, then BO from every cost seen)"
+            if name == "Ks"
+            else "model-refit periods F (the prior J_L is redefined every F iterations)"
+        )
+        method = "MB+MF" if name == "Ks" else "MBMF"
+        one = name[0]
+        nbs[fig] = curves(
+            fig,
+            title,
+            task,
+            f"{LEARNING} The mean over trials for different {what}, with MF and MB for "
+            "reference, as the paper's appendix figure of the same number.\n\n"
+            + TRIALS_NOTE.format(nb=f"notebooks/{fig}.ipynb", example=f"-y '{name}: [2, 8]'"),
+            f'["MF", "MB", *[f"{method} ({one}={{v}})" for v in p["{name}"]]]',
+            False,
+            trials=t,
+            iterations=str(iterations),
+            seed="0",
+            **{name: values},
+        )
+    nbs["fig2"] = [
+        new_markdown_cell(
+            "# Figure 2: point mass, trajectories of the learned controllers\n\n"
+            "For four trials, the path of the best policy that MB, MF and MBMF (F) found in "
+            "`iterations` iterations, run on the real system, with the obstacles at their true "
+            "positions (the learners never observe them) and the optimal trajectory: a policy "
+            "search on the true simulator with `budget` rollouts "
+            "(`mbmf.experiments.optimal_policy`), as the paper's Fig. 2.\n\n"
+            + "`panels` trials are shown (seeds `seed` .. `seed + panels - 1`). Trials that are "
+            "not stored are computed (with a progress bar) and stored: "
+            "`papermill notebooks/fig2.ipynb out.ipynb -p F 5`."
+        ),
+        _parameters(
+            {
+                "panels": "4",
+                "iterations": "25",
+                "seed": "0",
+                "F": "10",
+                "budget": "6000",
+                "jobs": "1",
+            }
+        ),
+        new_code_cell(
+            f"{IMPORTS}\n\n"
+            "p = notebook.check(panels=panels, iterations=iterations, seed=seed, F=F, "
+            "budget=budget, jobs=jobs)\n"
+            'labels = ["MB", "MF", f"MBMF (F={p[\'F\']})"]\n'
+            'frame = notebook.results(\n    "point-mass", labels, trials=p["panels"], '
+            'iterations=p["iterations"], seed=p["seed"], jobs=p["jobs"]\n)\n'
+            'optimal = optimal_policy("point-mass", budget=p["budget"])\n'
+            "print(notebook.describe(frame))\n"
+            "print(f\"optimal policy ({p['budget']} rollouts on the true system): "
+            'J = {optimal.cost:.2f}")'
+        ),
+        new_code_cell(
+            'seeds = range(p["seed"], p["seed"] + p["panels"])\n'
+            "policies = plots.best_policies(frame, labels, seeds)\n"
+            "fig = plots.trajectories_figure(\n"
+            '    "point-mass", policies, optimal.theta,\n'
+            '    titles=[f"Trial (seed {s})" for s in seeds],\n'
+            ")\n"
+            'plots.save(fig, notebook.figure_name("fig2", p))\n'
+            "fig"
+        ),
+        new_markdown_cell("The cost J of each trial's best policy (rows: trials by seed):"),
+        new_code_cell('frame.groupby(["seed", "label"])["cost"].min().unstack()[labels].round(2)'),
+    ]
+    nbs["fig4"] = [
+        new_markdown_cell(
+            "# Figure 4: arm push, filmstrips\n\n"
+            "Six MuJoCo frames, evenly spaced over one episode, of the best policy that "
+            "MBMF (F) and MB found in one trial (`trial` is its seed), rendered off-screen "
+            "(`MUJOCO_GL=egl`, or `osmesa`), as the paper's Fig. 4. The box (red) is to be "
+            "pushed to the goal (green).\n\n"
+            + TRIALS_NOTE.format(nb="notebooks/fig4.ipynb", example="-p trial 3").replace(
+                "`trials` is the number of trials per configuration (seeds `seed` .. "
+                "`seed + trials - 1`); the paper used 30. ",
+                "",
+            )
+        ),
+        _parameters({"trial": "0", "iterations": "20", "F": "1", "n_frames": "6", "jobs": "1"}),
+        new_code_cell(
+            f"{IMPORTS}\n\n"
+            "p = notebook.check(trial=trial, iterations=iterations, F=F, n_frames=n_frames, "
+            "jobs=jobs)\n"
+            'labels = [f"MBMF (F={p[\'F\']})", "MB"]\n'
+            'frame = notebook.results(\n    "arm-push", labels, trials=1, '
+            'iterations=p["iterations"], seed=p["trial"], jobs=p["jobs"]\n)\n'
+            "print(notebook.describe(frame))\n"
+            'policies = plots.best_policies(frame, labels, [p["trial"]])\n'
+            "for label in labels:\n"
+            '    best = frame[frame["label"] == label]["cost"].min()\n'
+            '    print(f"{label}: best cost J = {best:.2f}")'
+        ),
+        new_code_cell(
+            "fig = plots.filmstrip_figure(\n"
+            '    {label: policies[label][0] for label in labels}, "arm-push", '
+            'n_frames=p["n_frames"]\n'
+            ")\n"
+            'plots.save(fig, notebook.figure_name("fig4", p))\n'
+            "fig"
+        ),
+    ]
+    for number, task, iterations in ((1, "point-mass", 25), (2, "arm-push", 20)):
+        nbs[f"table{number}"] = [
+            new_markdown_cell(
+                f"# Table {number}: {task}, final best cost\n\n"
+                f"Mean and standard deviation over trials of the best cost after "
+                f"{iterations} iterations, every configuration of the paper, ours beside the "
+                f"paper's Table {number}. Our simulator differs from the paper's, so the "
+                "absolute numbers differ; below the table, the paper's claims checked on our "
+                "results (`mbmf.plots.claims` says how each is decided).\n\n"
+                + TRIALS_NOTE.format(nb=f"notebooks/table{number}.ipynb", example="-p trials 30")
+            ),
+            _parameters(
+                {
+                    "task": repr(task),
+                    "trials": t,
+                    "iterations": str(iterations),
+                    "seed": "0",
+                    "jobs": "1",
+                }
+            ),
+            new_code_cell(
+                f"{IMPORTS}\n"
+                "from mbmf.experiments import PAPER\n\n"
+                "p = notebook.check(task=task, trials=trials, iterations=iterations, seed=seed, "
+                "jobs=jobs)\n"
+                'spec = PAPER[p["task"]]\n'
+                'labels = ["MF", "MB"]\n'
+                'labels += [f"MB+MF (K={k})" for k in spec.K if k < p["iterations"]]\n'
+                'labels += [f"MBMF (F={f})" for f in spec.F]\n'
+                'frame = notebook.results(\n    p["task"], labels, trials=p["trials"], '
+                'iterations=p["iterations"], seed=p["seed"], jobs=p["jobs"]\n)\n'
+                "print(notebook.describe(frame))"
+            ),
+            new_code_cell('plots.results_table(frame, p["task"])[["label", "ours", "n", "paper"]]'),
+            new_code_cell(
+                'for claim in plots.claims(frame, p["task"]):\n'
+                '    verdict = "holds" if claim.holds else "does NOT hold"\n'
+                '    print(f"{claim.claim}: {verdict} ({claim.evidence})")'
+            ),
+        ]
+    return nbs
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--trials", type=int, default=30)
+    args = parser.parse_args()
+    folder = ROOT / "notebooks"
+    folder.mkdir(exist_ok=True)
+    for name, cells in notebooks(args.trials).items():
+        nb = new_notebook(cells=cells)
+        nb.metadata["kernelspec"] = {
+            "name": "python3",
+            "display_name": "Python 3 (ipykernel)",
+            "language": "python",
+        }
+        nb.metadata["language_info"] = {"name": "python"}
+        nbformat.write(nb, folder / f"{name}.ipynb")
+        print(f"wrote notebooks/{name}.ipynb")
+
+
+if __name__ == "__main__":
+    main()
