@@ -4,6 +4,7 @@
 # Other targets: make setup, make lint, make bench, make lock (regenerate environment.lock).
 
 PYTHON ?= python3.11
+JOBS   ?= 2
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
@@ -24,11 +25,12 @@ $(STAMP): environment.lock pyproject.toml
 	@touch $(STAMP)
 
 test: setup
-	$(PY) -m pytest tests
+	$(PY) -m pytest tests notebooks --nbval
 
 reproduce: setup
 	$(PY) -m mbmf.reproduce
-	$(PY) -m mbmf reproduce
+	$(PY) -m mbmf.bench --from-json docs/bench.json
+	$(PY) -m mbmf reproduce --jobs $(JOBS)
 
 lint: setup
 	$(VENV)/bin/ruff check mbmf tests scripts

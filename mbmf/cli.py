@@ -14,6 +14,7 @@ anything is computed or written.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 from dataclasses import MISSING, fields
@@ -245,11 +246,14 @@ def _status(args) -> int:
             elif row.missing:
                 unknown += row.missing
     if projected or unknown:
+        cores = os.cpu_count() or 1
         hours = projected / 3600
-        text = f"\nthe missing paper trials: about {hours:.1f} core-hours"
-        text += f" ({hours / 2:.1f} h on 2 cores), from the stored trials' compute"
+        text = (
+            f"\ncompute of the missing paper trials, from the stored trials of the same "
+            f"configuration: about {hours:.1f} core-hours ({hours / cores:.1f} h on {cores} cores)"
+        )
         if unknown:
-            text += f"; {unknown} more of configurations with no stored trial yet"
+            text += f"; {unknown} more trial(s) of configurations with none stored are not included"
         print(text)
     others: dict[tuple, int] = {}
     for c in stored:
@@ -296,6 +300,10 @@ def _reproduce(args) -> int:
     from mbmf.paths import notebooks_dir
 
     _check_parallel(args)
+    if args.no_sweep and args.no_notebooks:
+        raise _UsageError("--no-sweep and --no-notebooks together leave nothing to do")
+    if args.no_sweep and args.scheduler is not None:
+        raise _UsageError("--scheduler is for the paper sweep; the notebooks run here (use --jobs)")
     store = _store(args)
     store.check_writable()
     if not args.no_sweep:
@@ -319,24 +327,13 @@ def _reproduce(args) -> int:
     if not notebooks:
         print(f"no notebooks in {_display(notebooks_dir())} yet; nothing more to run")
         return 0
-    import papermill
-
+    # After the sweep every notebook shows the paper's 30 trials per configuration; what a
+    # notebook still has to compute runs on --jobs processes.
+    wanted = {"jobs": args.jobs} if args.no_sweep else {"trials": PAPER_TRIALS, "jobs": args.jobs}
     failed = []
     for path in notebooks:
-        # After the sweep every notebook shows the paper's 30 trials per configuration.
-        wanted = {} if args.no_sweep else {"trials": PAPER_TRIALS}
-        declared = papermill.inspect_notebook(str(path))
-        parameters = {k: v for k, v in wanted.items() if k in declared}
-        shown = "".join(f" -p {k} {v}" for k, v in parameters.items())
-        print(f"running {_display(path)}{shown}", flush=True)
         try:
-            papermill.execute_notebook(
-                str(path),
-                str(path),
-                parameters=parameters,
-                cwd=str(notebooks_dir()),
-                progress_bar=not args.no_progress,
-            )
+            _run_notebook(path, wanted, store.root, progress=not args.no_progress)
         except Exception as err:  # noqa: BLE001  (report every failing notebook)
             print(f"mbmf: error: {path.name} failed: {type(err).__name__}: {err}", file=sys.stderr)
             failed.append(path.name)
@@ -346,6 +343,66 @@ def _reproduce(args) -> int:
         )
         return 1
     return 0
+
+
+def _run_notebook(path: Path, wanted: dict, results: Path, progress: bool) -> None:
+    """Execute a notebook with papermill in its folder and replace it when it succeeds.
+
+    The parameters in ``wanted`` that the notebook declares are set in its ``parameters``
+    cell (so the notebook keeps its cells, and reads as run); its kernel reads and writes
+    the results folder ``results`` (``MBMF_RESULTS``). The executed copy is written next to
+    it and moved over it only on success (a failed run leaves the notebook as it was),
+    without papermill's metadata (timestamps, machine paths).
+    """
+    import nbformat
+    import papermill
+
+    declared = papermill.inspect_notebook(str(path))
+    parameters = {k: v for k, v in wanted.items() if k in declared}
+    shown = "".join(f" {k}={v}" for k, v in parameters.items())
+    print(f"running {_display(path)}{shown}", flush=True)
+    tmp = path.with_name(f".{path.stem}.running.ipynb")
+    nb = nbformat.read(path, as_version=4)
+    set_parameters(nb, parameters)
+    nbformat.write(nb, tmp)
+    previous = os.environ.get("MBMF_RESULTS")
+    os.environ["MBMF_RESULTS"] = str(Path(results).resolve())  # inherited by the kernel
+    try:
+        papermill.execute_notebook(str(tmp), str(tmp), cwd=str(path.parent), progress_bar=progress)
+        nb = nbformat.read(tmp, as_version=4)
+        strip_run_metadata(nb)
+        nbformat.write(nb, tmp)
+        os.replace(tmp, path)
+    finally:
+        if previous is None:
+            os.environ.pop("MBMF_RESULTS", None)
+        else:
+            os.environ["MBMF_RESULTS"] = previous
+        tmp.unlink(missing_ok=True)
+
+
+def set_parameters(nb, values: dict) -> None:
+    """Set ``name = value`` lines of the notebook's cell tagged ``parameters``."""
+    import re
+
+    for cell in nb.cells:
+        if "parameters" in cell.metadata.get("tags", []):
+            lines = cell.source.splitlines()
+            for i, line in enumerate(lines):
+                m = re.match(r"^(\w+)\s*=", line)
+                if m and m.group(1) in values:
+                    lines[i] = f"{m.group(1)} = {values[m.group(1)]!r}"
+            cell.source = "\n".join(lines)
+            return
+
+
+def strip_run_metadata(nb) -> None:
+    """Remove what makes an executed notebook differ between runs and machines but is not
+    output: papermill's metadata (paths, timestamps, durations) and cell execution times."""
+    nb.metadata.pop("papermill", None)
+    for cell in nb.cells:
+        cell.metadata.pop("papermill", None)
+        cell.metadata.pop("execution", None)
 
 
 def _display(path: Path) -> str:

@@ -306,9 +306,9 @@ def run_sweep(
     else:
         backend = _Serial(progress)
 
-    from tqdm.auto import tqdm
+    from mbmf._progress import progress_bar
 
-    bar = tqdm(total=n_work, desc="trials", unit="trial", disable=not progress)
+    bar = progress_bar(total=n_work, desc="trials", unit="trial", disable=not progress)
     inflight: dict = {}
     failures: list[tuple[Config, BaseException]] = []
     finished = False

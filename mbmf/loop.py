@@ -403,9 +403,9 @@ class _NoBar:
 def _progress(config: Config, enabled: bool):
     if not enabled:
         return _NoBar()
-    from tqdm.auto import tqdm
+    from mbmf._progress import progress_bar
 
-    return tqdm(
+    return progress_bar(
         total=config.iterations,
         desc=f"{config.task} {config.label} seed {config.seed}",
         leave=False,

@@ -50,7 +50,7 @@ _INTEGERS: dict[str, tuple[int, str]] = {
     "F": (1, "MBMF's model-refit period"),
     "K": (1, "MB+MF's switch point"),
     "n_frames": (1, "frames per filmstrip"),
-    "budget": (1, "rollouts of the true-system policy search"),
+    "budget": (10, "rollouts of the true-system policy search"),
     "n_particles": (1, "particles of J_L"),
     "direct_maxfun": (1, "DIRECT evaluations per policy search"),
     "trial": (0, "seed of the trial shown"),
@@ -183,8 +183,9 @@ def describe(frame: pd.DataFrame) -> str:
     seeds = sorted(frame["seed"].unique())
     span = f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}-{seeds[-1]}"
     n = f"{per.iloc[0]}" if per.nunique() == 1 else f"{per.min()} to {per.max()}"
+    trials = "trial" if n == "1" else "trials"
     its_text = ", ".join(str(i) for i in its)
-    return f"{tasks}, {its_text} iterations: {len(per)} configurations x {n} trials ({span})"
+    return f"{tasks}, {its_text} iterations: {len(per)} configurations x {n} {trials} ({span})"
 
 
 def final_costs(frame: pd.DataFrame) -> pd.DataFrame:

@@ -21,14 +21,39 @@ from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
 ROOT = Path(__file__).resolve().parent.parent
 
 IMPORTS = """\
-from mbmf import notebook, plots
-from mbmf.experiments import optimal_policy"""
+%matplotlib inline
+from mbmf import notebook, plots"""
 
 TRIALS_NOTE = (
     "`trials` is the number of trials per configuration (seeds `seed` .. `seed + trials - 1`); "
     "the paper used 30. Trials that are not stored are computed (with a progress bar) and "
     "stored, so any setting works: `papermill {nb} out.ipynb {example}`."
 )
+COMPUTED_NOTE = (
+    "Trials that are not stored are computed (with a progress bar) and stored, so any setting "
+    "works: `papermill {nb} out.ipynb {example}`."
+)
+
+
+def _parameters(params: dict) -> nbformat.NotebookNode:
+    cell = new_code_cell("\n".join(f"{k} = {v}" for k, v in params.items()))
+    cell.metadata["tags"] = ["parameters"]
+    return cell
+
+
+def _load(source: str) -> nbformat.NotebookNode:
+    """The cell that loads (or computes) the results: its only output is the progress bar of
+    what had to be computed, which nbval does not compare."""
+    cell = new_code_cell(source)
+    cell.metadata["tags"] = ["nbval-ignore-output"]
+    return cell
+
+
+def _results_call(task: str, trials: str, seed: str = 'p["seed"]') -> str:
+    return (
+        f"frame = notebook.results(\n    {task}, labels, trials={trials}, "
+        f'iterations=p["iterations"], seed={seed}, jobs=p["jobs"]\n)'
+    )
 
 
 def curves(fig: str, title: str, task: str, about: str, labels: str, band: bool, **p) -> list:
@@ -38,16 +63,12 @@ def curves(fig: str, title: str, task: str, about: str, labels: str, band: bool,
     return [
         new_markdown_cell(f"# {title}\n\n{about}"),
         _parameters(params),
+        new_code_cell(f"{IMPORTS}\n\np = notebook.check({check_args})\nlabels = {labels}"),
+        _load(_results_call('p["task"]', 'p["trials"]')),
+        new_code_cell("print(notebook.describe(frame))"),
         new_code_cell(
-            f"{IMPORTS}\n\n"
-            f"p = notebook.check({check_args})\n"
-            f"labels = {labels}\n"
-            'frame = notebook.results(\n    p["task"], labels, trials=p["trials"], '
-            'iterations=p["iterations"], seed=p["seed"], jobs=p["jobs"]\n)\n'
-            "print(notebook.describe(frame))"
-        ),
-        new_code_cell(
-            f'fig = plots.learning_curves(frame, labels, title=p["task"]{band_arg})\n'
+            "title = f\"{p['task']}, {p['trials']} trials per configuration\"\n"
+            f"fig = plots.learning_curves(frame, labels, title=title{band_arg})\n"
             f'plots.save(fig, notebook.figure_name("{fig}", p))\n'
             "fig"
         ),
@@ -59,17 +80,18 @@ def curves(fig: str, title: str, task: str, about: str, labels: str, band: bool,
     ]
 
 
-def _parameters(params: dict) -> nbformat.NotebookNode:
-    cell = new_code_cell("\n".join(f"{k} = {v}" for k, v in params.items()))
-    cell.metadata["tags"] = ["parameters"]
-    return cell
-
-
 LEARNING = (
     "The cost of the best policy run so far against the iteration (one iteration is one "
     "execution on the real system; iteration 0 is the best of the three initial policies "
     "that every method of a trial shares)."
 )
+K_TITLE, F_TITLE = "switching point K of MB+MF", "prior update frequency F of MBMF"
+SWEEPS = [
+    ("fig5", "point-mass", f"Figure 5: point mass, {K_TITLE}", "Ks", "[5, 10, 15, 20]", 25),
+    ("fig6", "point-mass", f"Figure 6: point mass, {F_TITLE}", "Fs", "[1, 5, 10]", 25),
+    ("fig7", "arm-push", f"Figure 7: arm push, {K_TITLE}", "Ks", "[5, 10, 15]", 20),
+    ("fig8", "arm-push", f"Figure 8: arm push, {F_TITLE}", "Fs", "[1, 5, 10]", 20),
+]
 
 
 def notebooks(trials: int) -> dict[str, list]:
@@ -106,21 +128,13 @@ def notebooks(trials: int) -> dict[str, list]:
             K="15",
         ),
     }
-    K_TITLE, F_TITLE = "switching point K of MB+MF", "prior update frequency F of MBMF"
-    sweeps = [
-        ("fig5", "point-mass", f"Figure 5: point mass, {K_TITLE}", "Ks", "[5, 10, 15, 20]", 25),
-        ("fig6", "point-mass", f"Figure 6: point mass, {F_TITLE}", "Fs", "[1, 5, 10]", 25),
-        ("fig7", "arm-push", f"Figure 7: arm push, {K_TITLE}", "Ks", "[5, 10, 15]", 20),
-        ("fig8", "arm-push", f"Figure 8: arm push, {F_TITLE}", "Fs", "[1, 5, 10]", 20),
-    ]
-    for fig, task, title, name, values, iterations in sweeps:
+    for fig, task, title, name, values, iterations in SWEEPS:
         what = (
             "switching points K (MB for K iterations, then BO from every cost seen)"
             if name == "Ks"
             else "model-refit periods F (the prior J_L is redefined every F iterations)"
         )
         method = "MB+MF" if name == "Ks" else "MBMF"
-        one = name[0]
         nbs[fig] = curves(
             fig,
             title,
@@ -128,7 +142,7 @@ def notebooks(trials: int) -> dict[str, list]:
             f"{LEARNING} The mean over trials for different {what}, with MF and MB for "
             "reference, as the paper's appendix figure of the same number.\n\n"
             + TRIALS_NOTE.format(nb=f"notebooks/{fig}.ipynb", example=f"-y '{name}: [2, 8]'"),
-            f'["MF", "MB", *[f"{method} ({one}={{v}})" for v in p["{name}"]]]',
+            f'["MF", "MB", *[f"{method} ({name[0]}={{v}})" for v in p["{name}"]]]',
             False,
             trials=t,
             iterations=str(iterations),
@@ -138,14 +152,13 @@ def notebooks(trials: int) -> dict[str, list]:
     nbs["fig2"] = [
         new_markdown_cell(
             "# Figure 2: point mass, trajectories of the learned controllers\n\n"
-            "For four trials, the path of the best policy that MB, MF and MBMF (F) found in "
-            "`iterations` iterations, run on the real system, with the obstacles at their true "
-            "positions (the learners never observe them) and the optimal trajectory: a policy "
-            "search on the true simulator with `budget` rollouts "
-            "(`mbmf.experiments.optimal_policy`), as the paper's Fig. 2.\n\n"
-            + "`panels` trials are shown (seeds `seed` .. `seed + panels - 1`). Trials that are "
-            "not stored are computed (with a progress bar) and stored: "
-            "`papermill notebooks/fig2.ipynb out.ipynb -p F 5`."
+            "For `panels` trials (seeds `seed` .. `seed + panels - 1`; the paper shows four), "
+            "the path of the best policy that MB, MF and MBMF (F) found in `iterations` "
+            "iterations, run on the real system, with the obstacles at their true positions "
+            "(the learners never observe them) and the optimal trajectory: a policy search on "
+            "the true simulator with `budget` rollouts (`mbmf.experiments.optimal_policy`), as "
+            "the paper's Fig. 2.\n\n"
+            + COMPUTED_NOTE.format(nb="notebooks/fig2.ipynb", example="-p F 5")
         ),
         _parameters(
             {
@@ -158,13 +171,16 @@ def notebooks(trials: int) -> dict[str, list]:
             }
         ),
         new_code_cell(
-            f"{IMPORTS}\n\n"
-            "p = notebook.check(panels=panels, iterations=iterations, seed=seed, F=F, "
-            "budget=budget, jobs=jobs)\n"
-            'labels = ["MB", "MF", f"MBMF (F={p[\'F\']})"]\n'
-            'frame = notebook.results(\n    "point-mass", labels, trials=p["panels"], '
-            'iterations=p["iterations"], seed=p["seed"], jobs=p["jobs"]\n)\n'
-            'optimal = optimal_policy("point-mass", budget=p["budget"])\n'
+            f"{IMPORTS}\nfrom mbmf.experiments import optimal_policy\n\n"
+            "p = notebook.check(\n    panels=panels, iterations=iterations, seed=seed, F=F, "
+            "budget=budget, jobs=jobs\n)\n"
+            'labels = ["MB", "MF", f"MBMF (F={p[\'F\']})"]'
+        ),
+        _load(
+            _results_call('"point-mass"', 'p["panels"]')
+            + '\noptimal = optimal_policy("point-mass", budget=p["budget"], verbose=True)'
+        ),
+        new_code_cell(
             "print(notebook.describe(frame))\n"
             "print(f\"optimal policy ({p['budget']} rollouts on the true system): "
             'J = {optimal.cost:.2f}")'
@@ -185,24 +201,21 @@ def notebooks(trials: int) -> dict[str, list]:
     nbs["fig4"] = [
         new_markdown_cell(
             "# Figure 4: arm push, filmstrips\n\n"
-            "Six MuJoCo frames, evenly spaced over one episode, of the best policy that "
-            "MBMF (F) and MB found in one trial (`trial` is its seed), rendered off-screen "
-            "(`MUJOCO_GL=egl`, or `osmesa`), as the paper's Fig. 4. The box (red) is to be "
-            "pushed to the goal (green).\n\n"
-            + TRIALS_NOTE.format(nb="notebooks/fig4.ipynb", example="-p trial 3").replace(
-                "`trials` is the number of trials per configuration (seeds `seed` .. "
-                "`seed + trials - 1`); the paper used 30. ",
-                "",
-            )
+            "`n_frames` MuJoCo frames (the paper: six), evenly spaced over one episode, of the "
+            "best policy that MBMF (F) and MB found in one trial (`trial` is its seed), rendered "
+            "off-screen (`MUJOCO_GL=egl`, or `osmesa`), as the paper's Fig. 4. The box (red) is "
+            "to be pushed to the goal (green).\n\n"
+            + COMPUTED_NOTE.format(nb="notebooks/fig4.ipynb", example="-p trial 3")
         ),
         _parameters({"trial": "0", "iterations": "20", "F": "1", "n_frames": "6", "jobs": "1"}),
         new_code_cell(
             f"{IMPORTS}\n\n"
             "p = notebook.check(trial=trial, iterations=iterations, F=F, n_frames=n_frames, "
             "jobs=jobs)\n"
-            'labels = [f"MBMF (F={p[\'F\']})", "MB"]\n'
-            'frame = notebook.results(\n    "arm-push", labels, trials=1, '
-            'iterations=p["iterations"], seed=p["trial"], jobs=p["jobs"]\n)\n'
+            'labels = [f"MBMF (F={p[\'F\']})", "MB"]'
+        ),
+        _load(_results_call('"arm-push"', "1", seed='p["trial"]')),
+        new_code_cell(
             "print(notebook.describe(frame))\n"
             'policies = plots.best_policies(frame, labels, [p["trial"]])\n'
             "for label in labels:\n"
@@ -240,19 +253,21 @@ def notebooks(trials: int) -> dict[str, list]:
             ),
             new_code_cell(
                 f"{IMPORTS}\n"
-                "from mbmf.experiments import PAPER\n\n"
+                "from mbmf.experiments import PAPER, PAPER_TRIALS\n\n"
                 "p = notebook.check(task=task, trials=trials, iterations=iterations, seed=seed, "
                 "jobs=jobs)\n"
                 'spec = PAPER[p["task"]]\n'
                 'labels = ["MF", "MB"]\n'
                 'labels += [f"MB+MF (K={k})" for k in spec.K if k < p["iterations"]]\n'
-                'labels += [f"MBMF (F={f})" for f in spec.F]\n'
-                'frame = notebook.results(\n    p["task"], labels, trials=p["trials"], '
-                'iterations=p["iterations"], seed=p["seed"], jobs=p["jobs"]\n)\n'
-                "print(notebook.describe(frame))"
+                'labels += [f"MBMF (F={f})" for f in spec.F]'
             ),
+            _load(_results_call('p["task"]', 'p["trials"]')),
+            new_code_cell("print(notebook.describe(frame))"),
             new_code_cell('plots.results_table(frame, p["task"])[["label", "ours", "n", "paper"]]'),
             new_code_cell(
+                'if p["trials"] < PAPER_TRIALS:\n'
+                "    print(f\"{p['trials']} trials per configuration (the paper: {PAPER_TRIALS}): "
+                'the verdicts below are provisional.")\n'
                 'for claim in plots.claims(frame, p["task"]):\n'
                 '    verdict = "holds" if claim.holds else "does NOT hold"\n'
                 '    print(f"{claim.claim}: {verdict} ({claim.evidence})")'
@@ -265,9 +280,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--trials", type=int, default=30)
     args = parser.parse_args()
+    if args.trials < 1:
+        parser.error(f"--trials must be at least 1; got {args.trials}")
     folder = ROOT / "notebooks"
     folder.mkdir(exist_ok=True)
     for name, cells in notebooks(args.trials).items():
+        for i, cell in enumerate(cells):
+            cell.id = f"{name}-{i}"  # fixed ids: regenerating gives the same files
         nb = new_notebook(cells=cells)
         nb.metadata["kernelspec"] = {
             "name": "python3",

@@ -139,7 +139,7 @@ def test_status_counts_paper_trials(tmp_path, capsys, monkeypatch):
     out = capsys.readouterr().out
     assert re.search(r"^ +MF +1/30 +missing 29 +[0-9.]+ core-s per trial$", out, re.M)
     assert re.search(r"^ +MB +0/30 +missing 30$", out, re.M)
-    assert re.search(r"missing paper trials: about [0-9.]+ core-hours .*; 480 more of", out)
+    assert re.search(r"about [0-9.]+ core-hours .*; 480 more trial\(s\) of configurations", out)
 
 
 def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypatch):
@@ -184,22 +184,34 @@ def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypat
     nb.cells = [
         parameters,
         nbformat.v4.new_code_cell("open('ran.txt', 'w').write('ok')\nprint(6 * 7, trials)"),
+        nbformat.v4.new_code_cell("import os\nprint(os.environ['MBMF_RESULTS'])"),
     ]
     nbformat.write(nb, notebooks / "demo.ipynb")
     assert main(args) == 0
     out = capsys.readouterr().out
     assert "paper set: 4/4 trials stored" in out
-    assert "running notebooks/demo.ipynb -p trials 30" in out or "-p trials 30" in out
+    assert "demo.ipynb trials=30\n" in out  # jobs is not declared by it
     assert (notebooks / "ran.txt").read_text() == "ok"
     executed = nbformat.read(notebooks / "demo.ipynb", as_version=4)
-    # After the sweep a notebook is run with the paper's number of trials.
-    assert executed.cells[-1].outputs[0]["text"].strip() == "42 30"
+    # After the sweep a notebook is run with the paper's number of trials, on --results.
+    assert executed.cells[0].source == "trials = 30"  # the notebook reads as it was run
+    assert executed.cells[-2].outputs[0]["text"].strip() == "42 30"
+    assert executed.cells[-1].outputs[0]["text"].strip() == str(results.resolve())
+    assert "papermill" not in executed.metadata
+    assert not any("papermill" in c.metadata or "execution" in c.metadata for c in executed.cells)
+    assert not list(notebooks.glob(".*.running.ipynb"))
     # --no-sweep: nothing computed first, the notebook runs with its own parameters.
     nbformat.write(nb, notebooks / "demo.ipynb")
     assert main([*args, "--no-sweep"]) == 0
     assert "paper set" not in capsys.readouterr().out
     executed = nbformat.read(notebooks / "demo.ipynb", as_version=4)
-    assert executed.cells[-1].outputs[0]["text"].strip() == "42 1"
+    assert executed.cells[-2].outputs[0]["text"].strip() == "42 1"
+    for bad, message in (
+        (["--no-sweep", "--no-notebooks"], "leave nothing to do"),
+        (["--no-sweep", "--scheduler", "tcp://127.0.0.1:1"], "--scheduler is for the paper sweep"),
+    ):
+        assert main([*args, *bad]) == 2
+        assert message in capsys.readouterr().err
 
     # A failing notebook is reported (exit status 1) after the others have run.
     nb.cells = [nbformat.v4.new_code_cell("raise ValueError('boom')")]
@@ -207,6 +219,8 @@ def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypat
     assert main(args) == 1
     err = capsys.readouterr().err
     assert "broken.ipynb failed" in err and "1 notebook(s) failed" in err
+    # ... and the failed notebook is left as it was (not half-executed).
+    assert nbformat.read(notebooks / "broken.ipynb", as_version=4) == nb
 
 
 def test_python_dash_m(tmp_path):

@@ -1,0 +1,242 @@
+"""The notebooks' helpers (mbmf.notebook) and the notebooks under papermill.
+
+The notebooks' committed outputs are checked by ``pytest --nbval`` (see the Makefile's test
+target); here: their parameter checks stop a bad run with a clear message, and a setting
+that is not stored is computed and stored.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+
+import nbformat
+import numpy as np
+import pandas as pd
+import papermill
+import pytest
+
+from mbmf import notebook
+from mbmf.config import Config
+from mbmf.paths import ROOT, notebooks_dir
+from mbmf.results import ResultStore
+
+NOTEBOOKS = ["fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "table1", "table2"]
+
+
+# ------------------------------------------------------------------ parameter checks
+def test_check_accepts_and_normalises():
+    p = notebook.check(
+        task="arm-push", trials=np.int64(3), iterations=20, seed=0, F=10, K=15, jobs=-1, Fs=[1, 5]
+    )
+    assert p == {
+        "task": "arm-push",
+        "trials": 3,
+        "iterations": 20,
+        "seed": 0,
+        "F": 10,
+        "K": 15,
+        "jobs": -1,
+        "Fs": (1, 5),
+    }
+    assert type(p["trials"]) is int
+
+
+@pytest.mark.parametrize(
+    ("params", "message"),
+    [
+        ({"F": 0}, "parameter F (MBMF's model-refit period) must be at least 1; got 0"),
+        ({"K": -1}, "parameter K (MB+MF's switch point) must be at least 1; got -1"),
+        ({"trials": 0}, "parameter trials (trials per configuration) must be at least 1; got 0"),
+        ({"F": "abc"}, "parameter F (MBMF's model-refit period) must be an integer; got 'abc'"),
+        ({"F": 2.5}, "must be an integer; got 2.5 (float)"),
+        ({"F": True}, "must be an integer; got True (bool)"),
+        ({"task": "cube"}, "parameter task must be one of 'point-mass', 'arm-push'; got 'cube'"),
+        ({"jobs": 0}, "parameter jobs (worker processes, or -1 for every CPU) must be at least 1"),
+        ({"Ks": "[5, 10]"}, "parameter Ks must be a non-empty list of integers; got '[5, 10]'"),
+        ({"Ks": []}, "parameter Ks must be a non-empty list of integers"),
+        ({"Fs": [1, 0]}, "parameter Fs[1] (MBMF's model-refit period) must be at least 1; got 0"),
+        ({"K": 25, "iterations": 25}, "parameter K (MB+MF's switch point) must be below"),
+        ({"Ks": [5, 30], "iterations": 25}, "parameter Ks[1] (MB+MF's switch point) must be below"),
+        ({"colour": 1}, "unknown parameter 'colour'"),
+    ],
+)
+def test_check_rejects_bad_parameters(params, message):
+    with pytest.raises(notebook.ParameterError) as err:
+        notebook.check(**params)
+    assert message in str(err.value)
+
+
+def test_config_of_labels():
+    assert notebook.config_of("point-mass", "MF") == Config(task="point-mass", method="mf")
+    c = notebook.config_of("arm-push", "MBMF (F=5)", iterations=20, seed=3)
+    assert (c.method, c.F, c.iterations, c.seed) == ("mbmf", 5, 20, 3)
+    assert notebook.config_of("point-mass", "MB+MF (K=10)").K == 10
+    for bad in ("MBMF", "MB (K=5)", "MBMF (K=5)", "mbmf (F=5)", "PILCO"):
+        with pytest.raises(notebook.ParameterError, match="unknown method label"):
+            notebook.config_of("point-mass", bad)
+    with pytest.raises(notebook.ParameterError, match="K must be smaller than iterations"):
+        notebook.config_of("point-mass", "MB+MF (K=5)", iterations=5)
+
+
+def test_configs_of_seeds():
+    cs = notebook.configs_of("point-mass", ["MF", "MB"], trials=3, seed=4, iterations=2)
+    assert [(c.method, c.seed) for c in cs] == [
+        ("mf", 4),
+        ("mf", 5),
+        ("mf", 6),
+        ("mb", 4),
+        ("mb", 5),
+        ("mb", 6),
+    ]
+
+
+def test_figure_name():
+    paper = {"task": "arm-push", "F": 1, "K": 15, "trials": 5}
+    assert notebook.figure_name("fig3", paper) == "fig3"
+    assert notebook.figure_name("fig3", {"task": "arm-push", "F": 10, "K": 15}) == "fig3-F10"
+    assert notebook.figure_name("fig6", {"Fs": (2, 8), "seed": 0}) == "fig6-Fs2_8"
+
+
+# ------------------------------------------------------------------ results
+def _frame() -> pd.DataFrame:
+    rows = []
+    for label, method, costs in (("MF", "mf", [3.0, 5.0]), ("MB", "mb", [1.0, 2.0])):
+        for seed, c in enumerate(costs):
+            for it, best in enumerate([10.0, c]):
+                config = Config(task="point-mass", method=method, iterations=1, seed=seed)
+                rows.append(
+                    {
+                        **config.to_dict(),
+                        "key": f"{label}{seed}",
+                        "label": label,
+                        "iteration": it,
+                        "cost": best,
+                        "best_cost": best,
+                    }
+                )
+    return pd.DataFrame(rows)
+
+
+def test_describe_and_final_costs():
+    frame = _frame()
+    assert notebook.describe(frame) == (
+        "point-mass, 1 iterations: 2 configurations x 2 trials (seeds 0-1)"
+    )
+    assert notebook.describe(frame.iloc[:0]) == "no results"
+    table = notebook.final_costs(frame)
+    assert list(table.index) == ["MF", "MB"]
+    assert table.loc["MF", "mean"] == 4.0
+    assert table.loc["MB", "std"] == round(float(np.std([1.0, 2.0], ddof=1)), 2)
+    assert table.loc["MB", "n"] == 2
+
+
+def test_results_computes_missing_and_then_loads(tmp_path):
+    store = ResultStore(tmp_path)
+    kw = dict(trials=2, iterations=2, seed=1, store=store, progress=False)
+    frame = notebook.results("point-mass", ["MF"], **kw)
+    assert sorted(frame["seed"].unique()) == [1, 2]
+    assert len(store.configs()) == 2
+    again = notebook.results("point-mass", ["MF"], **kw)
+    pd.testing.assert_frame_equal(frame, again)
+
+
+# ------------------------------------------------------------------ the notebooks
+def test_every_notebook_has_a_parameters_cell():
+    for name in NOTEBOOKS:
+        declared = papermill.inspect_notebook(str(notebooks_dir() / f"{name}.ipynb"))
+        assert declared, name
+        assert "jobs" in declared, name
+
+
+def _committed(name: str):
+    return nbformat.read(notebooks_dir() / f"{name}.ipynb", as_version=4)
+
+
+@pytest.mark.parametrize("name", NOTEBOOKS)
+def test_committed_notebook_is_executed_and_clean(name):
+    """Committed executed (so nbval compares real outputs), with its figure, and without
+    anything that differs between runs or machines."""
+    nb = _committed(name)
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert all(c.execution_count is not None for c in code), "a cell was never executed"
+    assert not any(o.get("output_type") == "error" for c in code for o in c.outputs)
+    images = [o for c in code for o in c.outputs if "image/png" in o.get("data", {})]
+    assert len(images) == (0 if name.startswith("table") else 1)
+    assert "papermill" not in nb.metadata
+    text = nbformat.writes(nb)
+    for marker in ("/work/", "/home/", "/tmp/", "0x7f", "Warning"):
+        assert marker not in text, marker
+
+
+def test_committed_notebooks_match_their_generator():
+    """The notebooks are written by scripts/make_notebooks.py: the same cells (sources), and
+    the same parameter names (their values may have been set by ``mbmf reproduce``)."""
+    spec = importlib.util.spec_from_file_location(
+        "make_notebooks", ROOT / "scripts" / "make_notebooks.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    generated = module.notebooks(30)
+    assert sorted(generated) == sorted(NOTEBOOKS)
+
+    def sources(cells):
+        return [
+            re.sub(r"(?m)^(\w+) = .*$", r"\1 = ...", c.source)
+            if "parameters" in c.metadata.get("tags", [])
+            else c.source
+            for c in cells
+        ]
+
+    for name, cells in generated.items():
+        assert sources(_committed(name).cells) == sources(cells), name
+
+
+def _execute(tmp_path, name: str, **parameters):
+    return papermill.execute_notebook(
+        str(notebooks_dir() / f"{name}.ipynb"),
+        str(tmp_path / f"{name}-out.ipynb"),
+        parameters=parameters,
+        cwd=str(notebooks_dir()),
+        progress_bar=False,
+        kernel_name="python3",
+    )
+
+
+@pytest.mark.parametrize(
+    ("name", "parameters", "message"),
+    [
+        ("fig3", {"F": 0}, "parameter F (MBMF's model-refit period) must be at least 1; got 0"),
+        ("fig1", {"task": "cube"}, "parameter task must be one of"),
+        ("fig5", {"Ks": "abc"}, "parameter Ks must be a non-empty list of integers"),
+        (
+            "fig4",
+            {"n_frames": "six"},
+            "parameter n_frames (frames per filmstrip) must be an integer",
+        ),
+    ],
+)
+def test_bad_parameter_stops_notebook(tmp_path, monkeypatch, name, parameters, message):
+    monkeypatch.setenv("MBMF_RESULTS", str(tmp_path / "results"))
+    monkeypatch.setenv("MBMF_FIGURES", str(tmp_path / "figures"))
+    with pytest.raises(papermill.PapermillExecutionError) as err:
+        _execute(tmp_path, name, **parameters)
+    assert err.value.ename == "ParameterError"
+    assert message in err.value.evalue
+    assert not list((tmp_path / "results").rglob("*.json.gz"))
+
+
+def test_notebook_computes_a_setting_that_is_not_stored(tmp_path, monkeypatch):
+    """fig1 with settings nobody stored: the trials are computed, stored and plotted."""
+    monkeypatch.setenv("MBMF_RESULTS", str(tmp_path / "results"))
+    monkeypatch.setenv("MBMF_FIGURES", str(tmp_path / "figures"))
+    nb = _execute(tmp_path, "fig1", trials=1, iterations=2, F=1, K=1)
+    stored = ResultStore(tmp_path / "results").configs()
+    assert sorted(c.label for c in stored) == ["MB", "MB+MF (K=1)", "MBMF (F=1)", "MF"]
+    assert all(c.iterations == 2 for c in stored)
+    assert (tmp_path / "figures" / "fig1-iterations2-F1-K1.png").is_file()
+    assert (tmp_path / "figures" / "fig1-iterations2-F1-K1.pdf").is_file()
+    printed = [
+        o["text"] for c in nb.cells for o in c.get("outputs", []) if o.get("name") == "stdout"
+    ]
+    assert "point-mass, 2 iterations: 4 configurations x 1 trial (seed 0)\n" in printed
