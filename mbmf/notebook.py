@@ -204,6 +204,8 @@ FIGURES: dict[str, dict] = {
     "fig6": {"task": "point-mass", "iterations": 25, "Fs": (1, 5, 10), "seed": 0},
     "fig7": {"task": "arm-push", "iterations": 20, "Ks": (5, 10, 15), "seed": 0},
     "fig8": {"task": "arm-push", "iterations": 20, "Fs": (1, 5, 10), "seed": 0},
+    "table1": {"task": "point-mass", "iterations": 25, "seed": 0},
+    "table2": {"task": "arm-push", "iterations": 20, "seed": 0},
 }
 """The paper's settings of each figure (besides the number of trials)."""
 

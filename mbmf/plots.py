@@ -69,6 +69,7 @@ __all__ = [
     "curve_stats",
     "filmstrip",
     "filmstrip_figure",
+    "final_costs_figure",
     "learning_curves",
     "results_table",
     "save",
@@ -730,6 +731,40 @@ def claims(frame: pd.DataFrame, task: str) -> list[Claim]:
     if task == "arm-push":
         out.append(_large_f_lags_mb(stats))
     return out
+
+
+def final_costs_figure(frame: pd.DataFrame, task: str, *, seed: int = 0) -> Figure:
+    """Tables 1 and 2 as a picture: the final best cost of every trial (dots, spread
+    sideways by a seeded jitter), and the mean +- standard deviation (bar) per
+    configuration, in the paper's order.
+
+    Args:
+        frame: results (:func:`mbmf.results.results_frame`); the rows of ``task`` are drawn.
+        task: the task.
+        seed: seed of the sideways jitter of the dots (the figure is deterministic).
+    """
+    rows = _one_task(frame, task)
+    stats = _final_stats(rows, task)
+    labels = _label_order(rows)
+    final = rows.groupby("key", sort=False).tail(1)
+    styles = style(labels)
+    rng = np.random.default_rng(seed)
+    fig = Figure(figsize=(0.9 * len(labels) + 1.6, 4.0), layout="constrained")
+    ax = fig.subplots()
+    for i, label in enumerate(labels):
+        costs = final.loc[final["label"] == label, "best_cost"].to_numpy(dtype=float)
+        color = styles[label]["color"]
+        ax.scatter(i + rng.uniform(-0.18, 0.18, len(costs)), costs, s=14, color=color, alpha=0.6)
+        mean, std = stats.loc[label, "mean"], stats.loc[label, "std"]
+        yerr = std if np.isfinite(std) else 0.0
+        ax.errorbar(i + 0.3, mean, yerr=yerr, fmt="_", ms=14, color=color, capsize=4, lw=1.6)
+    ax.set_xticks(range(len(labels)), labels, rotation=30, ha="right")
+    ax.set_ylabel("final best cost")
+    n = stats["n"].astype(int)
+    counts = f"{n.min()} to {n.max()}" if n.nunique() > 1 else f"{n.iloc[0]}"
+    ax.set_title(f"{task}: final best cost per trial ({counts} trials)")
+    ax.grid(axis="y", alpha=0.3)
+    return fig
 
 
 # ------------------------------------------------------------------ files

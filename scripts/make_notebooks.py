@@ -264,6 +264,14 @@ def notebooks(trials: int) -> dict[str, list]:
             _load(_results_call('p["task"]', 'p["trials"]')),
             new_code_cell("print(notebook.describe(frame))"),
             new_code_cell('plots.results_table(frame, p["task"])[["label", "ours", "n", "paper"]]'),
+            new_markdown_cell(
+                "Every trial's final best cost (dots) and the mean +- standard deviation (bars):"
+            ),
+            new_code_cell(
+                'fig = plots.final_costs_figure(frame, p["task"])\n'
+                f'plots.save(fig, notebook.figure_name("table{number}", p))\n'
+                "fig"
+            ),
             new_code_cell(
                 'if p["trials"] < PAPER_TRIALS:\n'
                 "    print(f\"{p['trials']} trials per configuration (the paper: {PAPER_TRIALS}): "

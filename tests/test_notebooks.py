@@ -162,7 +162,7 @@ def test_committed_notebook_is_executed_and_clean(name):
     assert all(c.execution_count is not None for c in code), "a cell was never executed"
     assert not any(o.get("output_type") == "error" for c in code for o in c.outputs)
     images = [o for c in code for o in c.outputs if "image/png" in o.get("data", {})]
-    assert len(images) == (0 if name.startswith("table") else 1)
+    assert len(images) == 1
     assert "papermill" not in nb.metadata
     text = nbformat.writes(nb)
     for marker in ("/work/", "/home/", "/tmp/", "0x7f", "Warning"):

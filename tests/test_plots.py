@@ -311,3 +311,24 @@ def test_one_configuration_per_label():
     trials.append(TrialResult(config=other, records=trials[0].records))
     with pytest.raises(ValueError, match="share the label"):
         plots.learning_curves(results_frame(trials))
+
+
+def test_final_costs_figure_dots_and_bars_match_the_table():
+    finals = {"MF": np.array([30.0, 40.0, 50.0]), "MB": np.array([10.0, 12.0, 14.0])}
+    frame = _final_costs_frame("point-mass", finals)
+    fig = plots.final_costs_figure(frame, "point-mass")
+    (ax,) = fig.axes
+    dots = [c for c in ax.collections if c.get_offsets().shape[0] == 3]
+    assert len(dots) == 2
+    for collection, label in zip(dots, ["MF", "MB"], strict=True):
+        ys = np.sort(collection.get_offsets()[:, 1])
+        np.testing.assert_array_equal(ys, finals[label])
+    bars = [line for line in ax.lines if line.get_marker() == "_"]
+    # Per configuration: the mean, then the caps at mean - std and mean + std.
+    assert [float(b.get_ydata()[0]) for b in bars] == [40.0, 30.0, 50.0, 12.0, 10.0, 14.0]
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["MF", "MB"]
+    assert ax.get_title() == "point-mass: final best cost per trial (3 trials)"
+    again = plots.final_costs_figure(frame, "point-mass")
+    np.testing.assert_array_equal(
+        again.axes[0].collections[0].get_offsets(), ax.collections[0].get_offsets()
+    )
