@@ -189,6 +189,41 @@ def bench_sparse_accuracy(task: Task, n_train: int, inducing: int, exact_points:
     return out
 
 
+def bench_refit(task: Task, n_rollouts: int, inducing: int, max_points: int) -> dict:
+    """Dynamics-model fits with GPy's optimiser against :func:`mbmf.models.vfe.fit_vfe`,
+    side by side on the same data: the first fit (with restarts) on 3 rollouts, then warm
+    refits as the data grow one rollout at a time (as in MB and MBMF(F=1))."""
+    rng = np.random.default_rng(0)
+    parts = [rollout(task, th).transitions() for th in task.sample_theta(rng, n_rollouts)]
+    out = {}
+    for backend in ("gpy", "numpy"):
+        model = GPDynamics(max_points=max_points, inducing=inducing, fit_backend=backend)
+        t0 = time.perf_counter()
+        first = model.fit(Transitions.concatenate(parts[:3]), np.random.default_rng(1))
+        t_first = time.perf_counter() - t0
+        times, lls = [], []
+        for n in range(4, n_rollouts + 1):
+            t0 = time.perf_counter()
+            info = model.fit(Transitions.concatenate(parts[:n]), np.random.default_rng(n))
+            times.append(time.perf_counter() - t0)
+            lls.append(info.log_likelihood)
+        out[backend] = {
+            "first_fit_s": t_first,
+            "first_fit_log_likelihood": first.log_likelihood,
+            "refit_s_mean": float(np.mean(times)),
+            "refit_log_likelihoods": lls,
+        }
+    g, n = out["gpy"], out["numpy"]
+    out["first_fit_speedup"] = g["first_fit_s"] / n["first_fit_s"]
+    out["refit_speedup"] = g["refit_s_mean"] / n["refit_s_mean"]
+    diff = np.subtract(n["refit_log_likelihoods"], g["refit_log_likelihoods"])
+    out["log_likelihood_diff_min"] = float(diff.min())  # numpy minus GPy, per refit
+    out["log_likelihood_diff_max"] = float(diff.max())
+    out["numpy_better_refits"] = int((diff > 1e-6 * np.abs(g["refit_log_likelihoods"])).sum())
+    out["gpy_better_refits"] = int((-diff > 1e-6 * np.abs(g["refit_log_likelihoods"])).sum())
+    return out
+
+
 def plot_scaling(scaling: dict, path: Path) -> None:
     import matplotlib
 
@@ -302,6 +337,21 @@ def run_benchmark(quick: bool = False, log=print) -> dict:
             for name in (("point-mass",) if quick else ("point-mass", "arm-push"))
         }
         log(f"sparse vs exact: {json.dumps(result['sparse_accuracy'])}")
+        result["refit"] = {
+            name: bench_refit(
+                make_task(name),
+                8 if quick else 25,
+                cfg.gp_inducing or 100,
+                cfg.gp_max_points,
+            )
+            for name in ("point-mass", "arm-push")
+        }
+        for name, r in result["refit"].items():
+            log(
+                f"{name} refits: GPy {r['gpy']['refit_s_mean']:.2f} s, numpy "
+                f"{r['numpy']['refit_s_mean']:.2f} s ({r['refit_speedup']:.1f}x); first fit "
+                f"{r['first_fit_speedup']:.1f}x"
+            )
     path = figures_dir() / ("bench_scaling_quick.png" if quick else "bench_scaling.png")
     plot_scaling(result["scaling"], path)
     result["plot"] = path.name
@@ -386,6 +436,24 @@ def to_markdown(r: dict) -> str:
                 f"| {task} | {kind} | {a['n_points']} | {a['fit_s']:.1f} | "
                 f"{a['one_step_nrmse_mean']:.3f} | {a['spearman_jl_vs_true_cost']:.2f} |"
             )
+    if "refit" in r:
+        lines += [
+            "",
+            "## Dynamics-model fits: GPy's optimiser against the numpy VFE fit",
+            "",
+            "| task | first fit GPy (s) | numpy (s) | speed-up | warm refit GPy (s) | numpy (s) "
+            "| speed-up | log-lik. numpy - GPy (min, max) | refits better: numpy / GPy |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for task, f in r["refit"].items():
+            g, n = f["gpy"], f["numpy"]
+            lines.append(
+                f"| {task} | {g['first_fit_s']:.2f} | {n['first_fit_s']:.2f} | "
+                f"{f['first_fit_speedup']:.1f}x | {g['refit_s_mean']:.2f} | "
+                f"{n['refit_s_mean']:.2f} | {f['refit_speedup']:.1f}x | "
+                f"{f['log_likelihood_diff_min']:.2f}, {f['log_likelihood_diff_max']:.2f} | "
+                f"{f['numpy_better_refits']} / {f['gpy_better_refits']} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -405,7 +473,33 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, help="write the results to this JSON file")
     parser.add_argument("--markdown", type=Path, help="write the tables to this Markdown file")
     parser.add_argument("--from-json", type=Path, help="do not measure: render this JSON")
+    parser.add_argument(
+        "--refit-only",
+        action="store_true",
+        help="only the dynamics-model fits, GPy's optimiser against the numpy VFE fit",
+    )
     args = parser.parse_args(argv)
+    if args.refit_only:
+        cfg = Config()
+        with threadpool_limits(limits=1, user_api="blas"):
+            for name in ("point-mass", "arm-push"):
+                rollouts = 8 if args.quick else 25
+                r = bench_refit(
+                    make_task(name), rollouts, cfg.gp_inducing or 100, cfg.gp_max_points
+                )
+                g, n = r["gpy"], r["numpy"]
+                print(
+                    f"{name}: first fit GPy {g['first_fit_s']:.2f} s, "
+                    f"numpy {n['first_fit_s']:.2f} s "
+                    f"({r['first_fit_speedup']:.1f}x); warm refits GPy {g['refit_s_mean']:.2f} s, "
+                    f"numpy {n['refit_s_mean']:.2f} s ({r['refit_speedup']:.1f}x); log-likelihood "
+                    f"numpy - GPy from {r['log_likelihood_diff_min']:.2f} to "
+                    f"{r['log_likelihood_diff_max']:.2f} "
+                    f"(better: numpy {r['numpy_better_refits']}, "
+                    f"GPy {r['gpy_better_refits']} of {len(g['refit_log_likelihoods'])} refits)",
+                    flush=True,
+                )
+        return 0
     if args.from_json:
         result = json.loads(args.from_json.read_text())
         plot_scaling(result["scaling"], figures_dir() / result["plot"])

@@ -183,6 +183,11 @@ class GPDynamics:
             this many inducing inputs, fixed at a farthest-point subset of the training
             inputs; fit and prediction then cost ``O(N M^2)`` and ``O(M^2)`` per point
             instead of ``O(N^3)`` and ``O(N^2)``.
+        fit_backend: ``"gpy"`` (GPy's optimiser) or ``"numpy"``: the sparse GPs' bound is
+            maximised by :func:`mbmf.models.vfe.fit_vfe` (the same bound and bounds, L-BFGS-B
+            on the log hyperparameters, about 3x cheaper per evaluation than GPy's); exact
+            GPs always use GPy. Fits differ in round-off and optimiser path, so results
+            differ from ``"gpy"`` (which the paper runs use).
     """
 
     def __init__(
@@ -193,7 +198,11 @@ class GPDynamics:
         max_iters: int = 200,
         inducing: int | None = None,
         refit_max_iters: int = 50,
+        fit_backend: str = "gpy",
     ) -> None:
+        if fit_backend not in ("gpy", "numpy"):
+            raise ValueError(f"fit_backend must be 'gpy' or 'numpy', got {fit_backend!r}")
+        self.fit_backend = fit_backend
         if max_points < 2:
             raise ValueError(f"max_points must be at least 2, got {max_points}")
         if inducing is not None and inducing < 2:
@@ -239,7 +248,9 @@ class GPDynamics:
             start = None if first else self._params[i]
             try:
                 iters = self.max_iters if first else self.refit_max_iters
-                best = _optimise_with_restarts(gp, start, n_restarts, iters, rng)
+                best = _optimise_with_restarts(
+                    gp, start, n_restarts, iters, rng, backend=self.fit_backend
+                )
             except (np.linalg.LinAlgError, ValueError, FloatingPointError) as err:
                 best = None
                 log.warning("GP fit of output %d failed (%s)", i, err)
@@ -327,8 +338,13 @@ def _optimise_with_restarts(
     restarts: int,
     max_iters: int,
     rng: np.random.Generator,
+    backend: str = "gpy",
 ) -> np.ndarray | None:
-    """ML-II with restarts; returns a *copy* of the best hyperparameters (or None)."""
+    """ML-II with restarts; returns a *copy* of the best hyperparameters (or None).
+
+    ``backend="numpy"`` maximises a sparse GP's bound with :func:`mbmf.models.vfe.fit_vfe`
+    (same starts, same bounds) instead of ``gp.optimize``."""
+    numpy_fit = backend == "numpy" and isinstance(gp, GPy.models.SparseGPRegression)
     D = gp.kern.lengthscale.size
     starts = [start if start is not None else _get_hyp(gp)]
     for _ in range(restarts):
@@ -345,7 +361,13 @@ def _optimise_with_restarts(
         try:
             with np.errstate(all="ignore"), warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                _set_hyp(gp, _clip_to_bounds(np.asarray(p, float), D))
+                p = _clip_to_bounds(np.asarray(p, float), D)
+                if numpy_fit:
+                    h, ll = _fit_numpy(gp, p, max_iters)
+                    if np.isfinite(ll) and ll > best_ll:
+                        best, best_ll = h.copy(), ll
+                    continue
+                _set_hyp(gp, p)
                 gp.optimize(messages=False, max_iters=max_iters)
             ll = float(np.asarray(gp.log_likelihood()).ravel()[0])
         except (np.linalg.LinAlgError, ValueError, FloatingPointError) as err:
@@ -354,6 +376,17 @@ def _optimise_with_restarts(
         if np.isfinite(ll) and ll > best_ll:
             best, best_ll = _get_hyp(gp), ll  # snapshot the values, not a reference
     return best
+
+
+def _fit_numpy(gp: GPy.models.SparseGPRegression, start: np.ndarray, max_iters: int):
+    """:func:`mbmf.models.vfe.fit_vfe` on a GPy sparse GP's data: ``(h, bound)``."""
+    from mbmf.models.vfe import fit_vfe
+
+    D = gp.kern.lengthscale.size
+    bounds = [_VARIANCE_BOUNDS, *[_LENGTHSCALE_BOUNDS] * D, _NOISE_BOUNDS]
+    X, y, Z = np.asarray(gp.X), np.asarray(gp.Y)[:, 0], np.asarray(gp.inducing_inputs.values)
+    h, bound = fit_vfe(start, X, y, Z, bounds, max_iters)
+    return _clip_to_bounds(h, D), bound
 
 
 def _clip_to_bounds(p: np.ndarray, D: int) -> np.ndarray:

@@ -1,0 +1,144 @@
+"""The collapsed variational bound of a sparse GP (VFE; Titsias, 2009) and its gradient, in numpy.
+
+GPy evaluates the same bound (``SparseGPRegression`` with fixed inducing inputs, VarDTC) but
+spends most of a warm-started ML-II fit in its parameter framework rather than in the
+linear algebra. :func:`vfe_bound` evaluates the bound and its exact gradient with respect to
+the log hyperparameters in ``O(N M^2)`` BLAS-3 work, and :func:`fit_vfe` maximises it with
+L-BFGS-B on the log hyperparameters within the same bounds as GPy's fit. Checked against
+GPy's own ``log_likelihood`` and against finite differences (tests/test_vfe.py).
+
+The kernel is the squared exponential with ARD lengthscales (GPy's ``RBF(ARD=True)``):
+``k(x, x') = s * exp(-0.5 * sum_d (x_d - x'_d)^2 / l_d^2)``; the hyperparameters are
+``h = [s, l_1 .. l_D, noise]`` and the optimisation variable is ``log h``.
+
+The bound (``K_mm`` with GPy's jitter of 1e-8 on the diagonal, ``Q = K_nm K_mm^-1 K_mn``)::
+
+    F = log N(y | 0, Q + noise I) - tr(K_nn - Q) / (2 noise)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import cho_solve, solve_triangular
+from scipy.optimize import minimize
+
+__all__ = ["vfe_bound", "fit_vfe"]
+
+JITTER = 1e-8
+"""Added to the diagonal of ``K_mm`` (GPy's VarDTC ``const_jitter``)."""
+
+
+def _sqdist(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Squared distances ``(len(A), len(B))`` of inputs already divided by the lengthscales."""
+    d = (A * A).sum(1)[:, None] + (B * B).sum(1)[None, :] - 2.0 * A @ B.T
+    return np.maximum(d, 0.0)
+
+
+def vfe_bound(
+    log_h: np.ndarray, X: np.ndarray, y: np.ndarray, Z: np.ndarray
+) -> tuple[float, np.ndarray]:
+    """The VFE bound ``F`` and its gradient with respect to ``log h``.
+
+    Args:
+        log_h: ``(D + 2,)`` log of ``[signal variance, lengthscales (D), noise variance]``.
+        X: ``(N, D)`` training inputs; y: ``(N,)`` targets; Z: ``(M, D)`` inducing inputs.
+
+    Returns:
+        ``(F, dF/dlog_h)``; ``F`` is GPy's ``log_likelihood()`` of the same model.
+    """
+    N, D = X.shape
+    M = Z.shape[0]
+    s = float(np.exp(log_h[0]))
+    ell = np.exp(log_h[1 : 1 + D])
+    noise = float(np.exp(log_h[1 + D]))
+    Xs, Zs = X / ell, Z / ell
+    Cmm = np.exp(-0.5 * _sqdist(Zs, Zs))
+    Cmn = np.exp(-0.5 * _sqdist(Zs, Xs))
+    Kmm = s * Cmm
+    Kmm[np.diag_indices(M)] += JITTER
+    Kmn = s * Cmn
+    Lm = np.linalg.cholesky(Kmm)
+    # The inverse of the M x M factor once, then GEMMs (M << N): V = Lm^-1 K_mn, Q = V^T V.
+    Linv = solve_triangular(Lm, np.eye(M), lower=True)
+    V = Linv @ Kmn
+    VVt = V @ V.T
+    B = np.eye(M) + VVt / noise
+    LB = np.linalg.cholesky(B)
+    Vy = V @ y
+    c = solve_triangular(LB, Vy, lower=True) / np.sqrt(noise)
+    yy = float(y @ y)
+    trQ = float(np.trace(VVt))
+    F = (
+        -0.5 * N * np.log(2.0 * np.pi)
+        - 0.5 * N * np.log(noise)
+        - np.log(np.diag(LB)).sum()
+        - 0.5 * (yy - float(c @ c)) / noise
+        - 0.5 * (N * s - trQ) / noise
+    )
+
+    # S = Q + noise I (never formed, N x N); alpha = S^-1 y = (y - V^T B^-1 V y / noise) / noise.
+    Binv = cho_solve((LB, True), np.eye(M))
+    alpha = (y - V.T @ (Binv @ Vy) / noise) / noise
+    tr_Sinv = (N - M + np.trace(Binv)) / noise
+    # With P = K_mm^-1 K_mn = Lm^-T V and W = alpha alpha^T - S^-1 (S^-1 by Woodbury):
+    #   dF/dK_mn = P W + P / noise = Pa alpha^T + R V,      R = Lm^-T (I - B^-1) / noise,
+    #   dF/dK_mm = -P W P^T / 2 - P P^T / (2 noise)
+    #            = -(Pa Pa^T - Lm^-T (I - B^-1) Lm^-1 + Lm^-T (B - I) Lm^-1) / 2,
+    # where Pa = P alpha; every term is O(M^2 N) or O(M^3).
+    Pa = Linv.T @ (V @ alpha)
+    ImBinv = np.eye(M) - Binv
+    R = Linv.T @ ImBinv / noise
+    dKmn = np.outer(Pa, alpha) + R @ V
+    dKmm = -0.5 * (np.outer(Pa, Pa) - Linv.T @ (ImBinv - (B - np.eye(M))) @ Linv)
+    dKmm = 0.5 * (dKmm + dKmm.T)
+    dKnn_diag = -0.5 / noise
+    # dF/dnoise = tr(W) / 2 + tr(K_nn - Q) / (2 noise^2).
+    d_noise = 0.5 * (float(alpha @ alpha) - tr_Sinv) + 0.5 * (N * s - trQ) / noise**2
+
+    Smn = dKmn * Kmn  # (M, N): dK/dlog s = K (jitter aside)
+    Smm = dKmm * (Kmm - JITTER * np.eye(M))
+    grad = np.empty(D + 2)
+    grad[0] = Smn.sum() + Smm.sum() + dKnn_diag * N * s
+    # dK_ij/dlog l_d = K_ij (a_id - b_jd)^2 with inputs scaled by l: sum_ij S_ij (a - b)^2.
+    grad[1 : 1 + D] = _weighted_sqdist_sum(Smn, Zs, Xs) + _weighted_sqdist_sum(Smm, Zs, Zs)
+    grad[1 + D] = d_noise * noise
+    return float(F), grad
+
+
+def _weighted_sqdist_sum(S: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``sum_ij S_ij (A_id - B_jd)^2`` for every d: ``(D,)``."""
+    return (S.sum(1) @ (A * A)) + (S.sum(0) @ (B * B)) - 2.0 * np.einsum("id,id->d", A, S @ B)
+
+
+def fit_vfe(
+    h0: np.ndarray,
+    X: np.ndarray,
+    y: np.ndarray,
+    Z: np.ndarray,
+    bounds: list[tuple[float, float]],
+    max_iters: int,
+) -> tuple[np.ndarray, float]:
+    """Maximise the bound from ``h0`` within ``bounds`` (of ``h``), as GPy does: L-BFGS-B on
+    unconstrained ``x`` with ``h = lo + (hi - lo) / (1 + exp(-x))`` (GPy's ``Logistic``
+    transform of a bounded parameter), so the steps are those of GPy's own fit.
+
+    Returns:
+        ``(h, F)``: the hyperparameters found and their bound.
+    """
+    lo, hi = np.array(bounds, dtype=float).T
+    h0 = np.clip(np.asarray(h0, dtype=float), lo + 1e-12 * (hi - lo), hi - 1e-12 * (hi - lo))
+    u0 = (h0 - lo) / (hi - lo)
+    x0 = np.log(u0) - np.log1p(-u0)
+
+    def to_h(x):
+        return lo + (hi - lo) / (1.0 + np.exp(-x))
+
+    def objective(x):
+        h = to_h(x)
+        F, g_log = vfe_bound(np.log(h), X, y, Z)
+        dh_dx = (h - lo) * (hi - h) / (hi - lo)
+        return -F, -(g_log / h) * dh_dx
+
+    res = minimize(objective, x0, jac=True, method="L-BFGS-B", options={"maxiter": int(max_iters)})
+    h = np.clip(to_h(res.x), lo, hi)
+    return h, float(-res.fun)

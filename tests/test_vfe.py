@@ -1,0 +1,79 @@
+"""The numpy VFE bound and its gradient (mbmf.models.vfe) against GPy and finite differences."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mbmf.models import GPDynamics
+from mbmf.models import gp as G
+from mbmf.models.vfe import fit_vfe, vfe_bound
+from mbmf.types import Transitions
+
+
+def _data(seed: int, N: int = 300, D: int = 4, M: int = 40):
+    rng = np.random.default_rng(seed)
+    X = rng.normal(size=(N, D))
+    y = np.sin(2 * X[:, 0]) + 0.5 * X[:, 1] ** 2 + 0.05 * rng.normal(size=N)
+    y = (y - y.mean()) / y.std()
+    gp = G._make_gp(X, y[:, None], M)
+    return X, y, np.asarray(gp.inducing_inputs.values), gp, rng
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_bound_equals_gpys_log_likelihood_and_gradient_equals_finite_differences(seed):
+    X, y, Z, gp, rng = _data(seed)
+    D = X.shape[1]
+    h = np.array([rng.uniform(0.3, 3.0), *rng.uniform(0.3, 5.0, D), rng.uniform(1e-3, 0.3)])
+    G._set_hyp(gp, h)
+    F, grad = vfe_bound(np.log(h), X, y, Z)
+    assert F == pytest.approx(float(np.ravel(gp.log_likelihood())[0]), rel=1e-10)
+    eps = 1e-5
+    numeric = np.array(
+        [
+            (
+                vfe_bound(np.log(h) + eps * e, X, y, Z)[0]
+                - vfe_bound(np.log(h) - eps * e, X, y, Z)[0]
+            )
+            / (2 * eps)
+            for e in np.eye(len(h))
+        ]
+    )
+    np.testing.assert_allclose(grad, numeric, rtol=1e-5, atol=1e-6 * np.abs(grad).max())
+
+
+def test_fit_reaches_gpys_optimum_within_the_bounds():
+    X, y, Z, gp, _ = _data(3)
+    D = X.shape[1]
+    start = np.array([1.0, *[2.0] * D, 0.05])
+    bounds = [G._VARIANCE_BOUNDS, *[G._LENGTHSCALE_BOUNDS] * D, G._NOISE_BOUNDS]
+    h, F = fit_vfe(start, X, y, Z, bounds, max_iters=500)
+    assert all(lo <= v <= hi for v, (lo, hi) in zip(h, bounds, strict=True))
+    assert F == pytest.approx(vfe_bound(np.log(h), X, y, Z)[0], rel=1e-12)
+    G._set_hyp(gp, start)
+    gp.optimize(max_iters=500)
+    gpy_F = float(np.ravel(gp.log_likelihood())[0])
+    assert F >= gpy_F - 1e-3 * abs(gpy_F)
+
+
+def test_dynamics_with_the_numpy_fit_matches_the_gpy_fit():
+    rng = np.random.default_rng(4)
+    S = rng.normal(size=(400, 3))
+    A = rng.uniform(-1, 1, size=(400, 2))
+    S1 = S + 0.1 * np.tanh(S @ rng.normal(size=(3, 3))) + 0.05 * A @ rng.normal(size=(2, 3))
+    data = Transitions(S, A, S1)
+    fits = {}
+    for backend in ("gpy", "numpy"):
+        model = GPDynamics(max_points=400, inducing=50, restarts=1, fit_backend=backend)
+        info = model.fit(data, np.random.default_rng(0))
+        fits[backend] = (model, info)
+    (gpy, gpy_info), (ours, ours_info) = fits["gpy"], fits["numpy"]
+    assert ours_info.log_likelihood >= gpy_info.log_likelihood - 1e-3 * abs(gpy_info.log_likelihood)
+    mean_g, var_g = gpy.predict(S[:50], A[:50])
+    mean_n, var_n = ours.predict(S[:50], A[:50])
+    np.testing.assert_allclose(mean_n, mean_g, atol=0.02 * np.abs(S1 - S).max())
+    # A warm refit with more data works too.
+    more = Transitions(np.vstack([S, S[:40]]), np.vstack([A, A[:40]]), np.vstack([S1, S1[:40]]))
+    assert np.isfinite(ours.fit(more, np.random.default_rng(1)).log_likelihood)
+    with pytest.raises(ValueError, match="fit_backend must be"):
+        GPDynamics(fit_backend="torch")
