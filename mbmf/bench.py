@@ -192,35 +192,39 @@ def bench_sparse_accuracy(task: Task, n_train: int, inducing: int, exact_points:
 def bench_refit(task: Task, n_rollouts: int, inducing: int, max_points: int) -> dict:
     """Dynamics-model fits with GPy's optimiser against :func:`mbmf.models.vfe.fit_vfe`,
     side by side on the same data: the first fit (with restarts) on 3 rollouts, then warm
-    refits as the data grow one rollout at a time (as in MB and MBMF(F=1))."""
+    refits as the data grow one rollout at a time (as in MB and MBMF(F=1)). Every warm refit
+    of both starts from the same hyperparameters (those of GPy's previous fit), so each pair
+    is one comparison, not two diverging chains."""
     rng = np.random.default_rng(0)
     parts = [rollout(task, th).transitions() for th in task.sample_theta(rng, n_rollouts)]
-    out = {}
-    for backend in ("gpy", "numpy"):
-        model = GPDynamics(max_points=max_points, inducing=inducing, fit_backend=backend)
+    models = {b: GPDynamics(max_points=max_points, inducing=inducing, fit_backend=b)
+              for b in ("gpy", "numpy")}  # fmt: skip
+    out = {b: {"refit_times": [], "refit_log_likelihoods": []} for b in models}
+    for backend, model in models.items():
         t0 = time.perf_counter()
         first = model.fit(Transitions.concatenate(parts[:3]), np.random.default_rng(1))
-        t_first = time.perf_counter() - t0
-        times, lls = [], []
-        for n in range(4, n_rollouts + 1):
+        out[backend]["first_fit_s"] = time.perf_counter() - t0
+        out[backend]["first_fit_log_likelihood"] = first.log_likelihood
+    for n in range(4, n_rollouts + 1):
+        data = Transitions.concatenate(parts[:n])
+        start = [p.copy() for p in models["gpy"]._params]
+        for backend, model in models.items():
+            model._params = [p.copy() for p in start]
             t0 = time.perf_counter()
-            info = model.fit(Transitions.concatenate(parts[:n]), np.random.default_rng(n))
-            times.append(time.perf_counter() - t0)
-            lls.append(info.log_likelihood)
-        out[backend] = {
-            "first_fit_s": t_first,
-            "first_fit_log_likelihood": first.log_likelihood,
-            "refit_s_mean": float(np.mean(times)),
-            "refit_log_likelihoods": lls,
-        }
+            info = model.fit(data, np.random.default_rng(n))
+            out[backend]["refit_times"].append(time.perf_counter() - t0)
+            out[backend]["refit_log_likelihoods"].append(info.log_likelihood)
+    for backend in models:
+        out[backend]["refit_s_mean"] = float(np.mean(out[backend].pop("refit_times")))
     g, n = out["gpy"], out["numpy"]
     out["first_fit_speedup"] = g["first_fit_s"] / n["first_fit_s"]
     out["refit_speedup"] = g["refit_s_mean"] / n["refit_s_mean"]
     diff = np.subtract(n["refit_log_likelihoods"], g["refit_log_likelihoods"])
+    tol = 1e-6 * np.abs(g["refit_log_likelihoods"])
     out["log_likelihood_diff_min"] = float(diff.min())  # numpy minus GPy, per refit
     out["log_likelihood_diff_max"] = float(diff.max())
-    out["numpy_better_refits"] = int((diff > 1e-6 * np.abs(g["refit_log_likelihoods"])).sum())
-    out["gpy_better_refits"] = int((-diff > 1e-6 * np.abs(g["refit_log_likelihoods"])).sum())
+    out["numpy_better_refits"] = int((diff > tol).sum())
+    out["gpy_better_refits"] = int((-diff > tol).sum())
     return out
 
 

@@ -120,7 +120,8 @@ def fit_vfe(
 ) -> tuple[np.ndarray, float]:
     """Maximise the bound from ``h0`` within ``bounds`` (of ``h``), as GPy does: L-BFGS-B on
     unconstrained ``x`` with ``h = lo + (hi - lo) / (1 + exp(-x))`` (GPy's ``Logistic``
-    transform of a bounded parameter), so the steps are those of GPy's own fit.
+    transform of a bounded parameter) with the same limits (``max_iters`` iterations and
+    evaluations) and tolerances, so the steps are those of GPy's own fit up to round-off.
 
     Returns:
         ``(h, F)``: the hyperparameters found and their bound.
@@ -139,6 +140,8 @@ def fit_vfe(
         dh_dx = (h - lo) * (hi - h) / (hi - lo)
         return -F, -(g_log / h) * dh_dx
 
-    res = minimize(objective, x0, jac=True, method="L-BFGS-B", options={"maxiter": int(max_iters)})
+    # GPy (paramz) caps both the iterations and the evaluations at max_iters.
+    options = {"maxiter": int(max_iters), "maxfun": int(max_iters)}
+    res = minimize(objective, x0, jac=True, method="L-BFGS-B", options=options)
     h = np.clip(to_h(res.x), lo, hi)
     return h, float(-res.fun)
