@@ -228,6 +228,27 @@ def bench_refit(task: Task, n_rollouts: int, inducing: int, max_points: int) -> 
     return out
 
 
+def run_refit(quick: bool, log=print) -> dict:
+    """:func:`bench_refit` on both tasks at the default settings, each summarised in a line."""
+    cfg = Config()
+    out = {}
+    for name in ("point-mass", "arm-push"):
+        r = bench_refit(
+            make_task(name), 8 if quick else 25, cfg.gp_inducing or 100, cfg.gp_max_points
+        )
+        g, n = r["gpy"], r["numpy"]
+        log(
+            f"{name}: first fit GPy {g['first_fit_s']:.2f} s, numpy {n['first_fit_s']:.2f} s "
+            f"({r['first_fit_speedup']:.1f}x); warm refits GPy {g['refit_s_mean']:.2f} s, "
+            f"numpy {n['refit_s_mean']:.2f} s ({r['refit_speedup']:.1f}x); log-likelihood "
+            f"numpy - GPy from {r['log_likelihood_diff_min']:.2f} to "
+            f"{r['log_likelihood_diff_max']:.2f} (better: numpy {r['numpy_better_refits']}, "
+            f"GPy {r['gpy_better_refits']} of {len(g['refit_log_likelihoods'])} refits)"
+        )
+        out[name] = r
+    return out
+
+
 def plot_scaling(scaling: dict, path: Path) -> None:
     import matplotlib
 
@@ -341,21 +362,7 @@ def run_benchmark(quick: bool = False, log=print) -> dict:
             for name in (("point-mass",) if quick else ("point-mass", "arm-push"))
         }
         log(f"sparse vs exact: {json.dumps(result['sparse_accuracy'])}")
-        result["refit"] = {
-            name: bench_refit(
-                make_task(name),
-                8 if quick else 25,
-                cfg.gp_inducing or 100,
-                cfg.gp_max_points,
-            )
-            for name in ("point-mass", "arm-push")
-        }
-        for name, r in result["refit"].items():
-            log(
-                f"{name} refits: GPy {r['gpy']['refit_s_mean']:.2f} s, numpy "
-                f"{r['numpy']['refit_s_mean']:.2f} s ({r['refit_speedup']:.1f}x); first fit "
-                f"{r['first_fit_speedup']:.1f}x"
-            )
+        result["refit"] = run_refit(quick, log)
     path = figures_dir() / ("bench_scaling_quick.png" if quick else "bench_scaling.png")
     plot_scaling(result["scaling"], path)
     result["plot"] = path.name
@@ -484,25 +491,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     if args.refit_only:
-        cfg = Config()
         with threadpool_limits(limits=1, user_api="blas"):
-            for name in ("point-mass", "arm-push"):
-                rollouts = 8 if args.quick else 25
-                r = bench_refit(
-                    make_task(name), rollouts, cfg.gp_inducing or 100, cfg.gp_max_points
-                )
-                g, n = r["gpy"], r["numpy"]
-                print(
-                    f"{name}: first fit GPy {g['first_fit_s']:.2f} s, "
-                    f"numpy {n['first_fit_s']:.2f} s "
-                    f"({r['first_fit_speedup']:.1f}x); warm refits GPy {g['refit_s_mean']:.2f} s, "
-                    f"numpy {n['refit_s_mean']:.2f} s ({r['refit_speedup']:.1f}x); log-likelihood "
-                    f"numpy - GPy from {r['log_likelihood_diff_min']:.2f} to "
-                    f"{r['log_likelihood_diff_max']:.2f} "
-                    f"(better: numpy {r['numpy_better_refits']}, "
-                    f"GPy {r['gpy_better_refits']} of {len(g['refit_log_likelihoods'])} refits)",
-                    flush=True,
-                )
+            run_refit(args.quick, lambda line: print(line, flush=True))
         return 0
     if args.from_json:
         result = json.loads(args.from_json.read_text())

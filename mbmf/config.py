@@ -7,11 +7,15 @@ whole configuration is stored with every result (:meth:`Config.to_dict`).
 from __future__ import annotations
 
 import numbers
+import re
 from dataclasses import asdict, dataclass, fields
 
-__all__ = ["Config", "METHODS", "ConfigError"]
+__all__ = ["Config", "LABEL_PATTERN", "METHODS", "ConfigError"]
 
 METHODS = ("mf", "mb", "mb+mf", "mbmf")
+LABEL_PATTERN = re.compile(r"^(MF|MB|MB\+MF|MBMF)(?: \(([KF])=(\d+)\))?$")
+"""The form of :attr:`Config.label` (``"MF"``, ``"MB+MF (K=5)"``, ``"MBMF (F=10)"``): groups
+method, ``"K"`` or ``"F"``, and its value."""
 """The methods of the paper (Section 6.1, "Baselines details")."""
 
 

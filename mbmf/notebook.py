@@ -16,12 +16,11 @@ Example::
 from __future__ import annotations
 
 import numbers
-import re
 from collections.abc import Sequence
 
 import pandas as pd
 
-from mbmf.config import Config, ConfigError
+from mbmf.config import LABEL_PATTERN, Config, ConfigError
 from mbmf.experiments import PAPER, run_sweep, summary_table
 from mbmf.results import ResultStore, results_frame
 
@@ -118,13 +117,10 @@ def check(**params) -> dict:
     return out
 
 
-_LABEL = re.compile(r"^(MF|MB|MB\+MF|MBMF)(?: \(([KF])=(\d+)\))?$")
-
-
 def config_of(task: str, label: str, **settings) -> Config:
     """The configuration of a method label (``"MF"``, ``"MB"``, ``"MB+MF (K=5)"``,
     ``"MBMF (F=10)"``) on ``task``; ``settings`` are the other :class:`Config` fields."""
-    m = _LABEL.match(label)
+    m = LABEL_PATTERN.match(label)
     if m is None:
         raise ParameterError(f"unknown method label {label!r}")
     method, which, value = m.groups()

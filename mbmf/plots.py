@@ -26,7 +26,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import re
 import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -54,7 +53,7 @@ from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Circle, Rectangle  # noqa: E402
 
-from mbmf.config import METHODS  # noqa: E402
+from mbmf.config import LABEL_PATTERN, METHODS  # noqa: E402
 from mbmf.experiments import summary_table  # noqa: E402
 from mbmf.loop import TrialResult  # noqa: E402
 from mbmf.task import SimulationDivergedError, Task, make_task, rollout  # noqa: E402
@@ -155,7 +154,6 @@ FIGURE_LABELS: dict[str, list[str]] = {
 
 
 # ------------------------------------------------------------------ styles
-_LABEL_RE = re.compile(r"^(MF|MB|MB\+MF|MBMF)(?: \(([KF])=(\d+)\))?$")
 _FAMILY_STYLE = {
     "mf": ("tab:blue", "-.", "Blues"),
     "mb": ("tab:green", "-", "Greens"),
@@ -167,7 +165,7 @@ _MARKERS = ("o", "s", "^", "D", "v", "P")
 
 def _parse_label(label: str) -> tuple[str | None, int]:
     """``"MB+MF (K=5)"`` -> ``("mb+mf", 5)``; ``"MF"`` -> ``("mf", 0)``; unknown: ``None``."""
-    m = _LABEL_RE.match(label)
+    m = LABEL_PATTERN.match(label)
     if m is None:
         return None, 0
     return m.group(1).lower(), int(m.group(3) or 0)

@@ -18,6 +18,8 @@ from pathlib import Path
 import nbformat
 from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
 
+from mbmf.notebook import FIGURES
+
 ROOT = Path(__file__).resolve().parent.parent
 
 IMPORTS = """\
@@ -33,6 +35,13 @@ COMPUTED_NOTE = (
     "Trials that are not stored are computed (with a progress bar) and stored, so any setting "
     "works: `papermill {nb} out.ipynb {example}`."
 )
+
+
+def _paper(figure: str, *names: str) -> dict[str, str]:
+    """The notebook's default parameters ``names`` as source text: the paper's settings of
+    ``figure`` (:data:`mbmf.notebook.FIGURES`, which also names the saved figure)."""
+    values = {n: FIGURES[figure][n] for n in names}
+    return {n: repr(list(v)) if isinstance(v, tuple) else repr(v) for n, v in values.items()}
 
 
 def _parameters(params: dict) -> nbformat.NotebookNode:
@@ -56,8 +65,9 @@ def _results_call(task: str, trials: str, seed: str = 'p["seed"]') -> str:
     )
 
 
-def curves(fig: str, title: str, task: str, about: str, labels: str, band: bool, **p) -> list:
-    params = {"task": repr(task), **p, "jobs": "1"}
+def curves(fig: str, title: str, about: str, labels: str, band: bool, trials: str, *extra) -> list:
+    params = {**_paper(fig, "task"), "trials": trials, **_paper(fig, "iterations", "seed", *extra)}
+    params["jobs"] = "1"
     check_args = ", ".join(f"{k}={k}" for k in params)
     band_arg = "" if band else ", band=False"
     return [
@@ -86,49 +96,46 @@ LEARNING = (
     "that every method of a trial shares)."
 )
 K_TITLE, F_TITLE = "switching point K of MB+MF", "prior update frequency F of MBMF"
-SWEEPS = [
-    ("fig5", "point-mass", f"Figure 5: point mass, {K_TITLE}", "Ks", "[5, 10, 15, 20]", 25),
-    ("fig6", "point-mass", f"Figure 6: point mass, {F_TITLE}", "Fs", "[1, 5, 10]", 25),
-    ("fig7", "arm-push", f"Figure 7: arm push, {K_TITLE}", "Ks", "[5, 10, 15]", 20),
-    ("fig8", "arm-push", f"Figure 8: arm push, {F_TITLE}", "Fs", "[1, 5, 10]", 20),
+LEARNING_CURVES = [  # figure, title, what the paper's figure shows, labels, papermill example
+    (
+        "fig1",
+        "Figure 1: point mass, learning curves",
+        "MF, MB, MB+MF (K) and MBMF (F), as the paper's Fig. 1 (Section 6.2).",
+        '["MF", "MB", f"MB+MF (K={p[\'K\']})", f"MBMF (F={p[\'F\']})"]',
+        "-p F 5",
+    ),
+    (
+        "fig3",
+        "Figure 3: arm push, learning curves",
+        "MBMF (F), MB+MF (K), MB and MF, as the paper's Fig. 3 (Section 6.3; 20 iterations).",
+        '[f"MBMF (F={p[\'F\']})", f"MB+MF (K={p[\'K\']})", "MB", "MF"]',
+        "-p F 10",
+    ),
+]
+SWEEPS = [  # figure, title, the swept parameter
+    ("fig5", f"Figure 5: point mass, {K_TITLE}", "Ks"),
+    ("fig6", f"Figure 6: point mass, {F_TITLE}", "Fs"),
+    ("fig7", f"Figure 7: arm push, {K_TITLE}", "Ks"),
+    ("fig8", f"Figure 8: arm push, {F_TITLE}", "Fs"),
 ]
 
 
 def notebooks(trials: int) -> dict[str, list]:
     t = str(trials)
-    nbs = {
-        "fig1": curves(
-            "fig1",
-            "Figure 1: point mass, learning curves",
-            "point-mass",
-            f"{LEARNING} Mean over trials with a band of one standard deviation, for MF, MB, "
-            "MB+MF (K) and MBMF (F), as the paper's Fig. 1 (Section 6.2).\n\n"
-            + TRIALS_NOTE.format(nb="notebooks/fig1.ipynb", example="-p F 5"),
-            '["MF", "MB", f"MB+MF (K={p[\'K\']})", f"MBMF (F={p[\'F\']})"]',
+    nbs = {}
+    for fig, title, shows, labels, example in LEARNING_CURVES:
+        nbs[fig] = curves(
+            fig,
+            title,
+            f"{LEARNING} Mean over trials with a band of one standard deviation, for {shows}"
+            "\n\n" + TRIALS_NOTE.format(nb=f"notebooks/{fig}.ipynb", example=example),
+            labels,
             True,
-            trials=t,
-            iterations="25",
-            seed="0",
-            F="10",
-            K="5",
-        ),
-        "fig3": curves(
-            "fig3",
-            "Figure 3: arm push, learning curves",
-            "arm-push",
-            f"{LEARNING} Mean over trials with a band of one standard deviation, for MBMF (F), "
-            "MB+MF (K), MB and MF, as the paper's Fig. 3 (Section 6.3; 20 iterations).\n\n"
-            + TRIALS_NOTE.format(nb="notebooks/fig3.ipynb", example="-p F 10"),
-            '[f"MBMF (F={p[\'F\']})", f"MB+MF (K={p[\'K\']})", "MB", "MF"]',
-            True,
-            trials=t,
-            iterations="20",
-            seed="0",
-            F="1",
-            K="15",
-        ),
-    }
-    for fig, task, title, name, values, iterations in SWEEPS:
+            t,
+            "F",
+            "K",
+        )
+    for fig, title, name in SWEEPS:
         what = (
             "switching points K (MB for K iterations, then BO from every cost seen)"
             if name == "Ks"
@@ -138,16 +145,13 @@ def notebooks(trials: int) -> dict[str, list]:
         nbs[fig] = curves(
             fig,
             title,
-            task,
             f"{LEARNING} The mean over trials for different {what}, with MF and MB for "
             "reference, as the paper's appendix figure of the same number.\n\n"
             + TRIALS_NOTE.format(nb=f"notebooks/{fig}.ipynb", example=f"-y '{name}: [2, 8]'"),
             f'["MF", "MB", *[f"{method} ({name[0]}={{v}})" for v in p["{name}"]]]',
             False,
-            trials=t,
-            iterations=str(iterations),
-            seed="0",
-            **{name: values},
+            t,
+            name,
         )
     nbs["fig2"] = [
         new_markdown_cell(
@@ -161,14 +165,7 @@ def notebooks(trials: int) -> dict[str, list]:
             + COMPUTED_NOTE.format(nb="notebooks/fig2.ipynb", example="-p F 5")
         ),
         _parameters(
-            {
-                "panels": "4",
-                "iterations": "25",
-                "seed": "0",
-                "F": "10",
-                "budget": "6000",
-                "jobs": "1",
-            }
+            {"panels": "4", **_paper("fig2", "iterations", "seed", "F", "budget"), "jobs": "1"}
         ),
         new_code_cell(
             f"{IMPORTS}\nfrom mbmf.experiments import optimal_policy\n\n"
@@ -207,7 +204,7 @@ def notebooks(trials: int) -> dict[str, list]:
             "to be pushed to the goal (green).\n\n"
             + COMPUTED_NOTE.format(nb="notebooks/fig4.ipynb", example="-p trial 3")
         ),
-        _parameters({"trial": "0", "iterations": "20", "F": "1", "n_frames": "6", "jobs": "1"}),
+        _parameters({**_paper("fig4", "trial", "iterations", "F", "n_frames"), "jobs": "1"}),
         new_code_cell(
             f"{IMPORTS}\n\n"
             "p = notebook.check(trial=trial, iterations=iterations, F=F, n_frames=n_frames, "
@@ -231,7 +228,8 @@ def notebooks(trials: int) -> dict[str, list]:
             "fig"
         ),
     ]
-    for number, task, iterations in ((1, "point-mass", 25), (2, "arm-push", 20)):
+    for number in (1, 2):
+        task, iterations = (FIGURES[f"table{number}"][k] for k in ("task", "iterations"))
         nbs[f"table{number}"] = [
             new_markdown_cell(
                 f"# Table {number}: {task}, final best cost\n\n"
@@ -244,10 +242,9 @@ def notebooks(trials: int) -> dict[str, list]:
             ),
             _parameters(
                 {
-                    "task": repr(task),
+                    **_paper(f"table{number}", "task"),
                     "trials": t,
-                    "iterations": str(iterations),
-                    "seed": "0",
+                    **_paper(f"table{number}", "iterations", "seed"),
                     "jobs": "1",
                 }
             ),

@@ -184,9 +184,9 @@ class GPDynamics:
             inputs; fit and prediction then cost ``O(N M^2)`` and ``O(M^2)`` per point
             instead of ``O(N^3)`` and ``O(N^2)``.
         fit_backend: ``"gpy"`` (GPy's optimiser) or ``"numpy"``: the sparse GPs' bound is
-            maximised by :func:`mbmf.models.vfe.fit_vfe` (the same bound and bounds, L-BFGS-B
-            on the log hyperparameters, about 3x cheaper per evaluation than GPy's); exact
-            GPs always use GPy. Fits differ in round-off and optimiser path, so results
+            maximised by :func:`mbmf.models.vfe.fit_vfe` (the same bound, bounds,
+            parametrisation and L-BFGS-B limits as GPy's, about 3x cheaper per evaluation);
+            exact GPs always use GPy. Fits differ in round-off and optimiser path, so results
             differ from ``"gpy"`` (which the paper runs use).
     """
 
