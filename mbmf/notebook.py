@@ -15,6 +15,7 @@ Example::
 
 from __future__ import annotations
 
+import ast
 import numbers
 from collections.abc import Sequence
 
@@ -34,6 +35,7 @@ __all__ = [
     "figure_name",
     "final_costs",
     "results",
+    "unknown_injected",
 ]
 
 
@@ -68,8 +70,59 @@ def _integer(name: str, value, low: int, what: str) -> int:
     return int(value)
 
 
+_INJECTED = "# Parameters\n"  # how papermill's injected-parameters cell begins
+
+
+def _assigned(source: str) -> list[str]:
+    """The names a cell's source assigns at top level (``[]`` if it does not parse)."""
+    try:
+        tree = ast.parse(source)
+    except SyntaxError:
+        return []
+    names = []
+    for node in tree.body:
+        targets = node.targets if isinstance(node, ast.Assign) else []
+        if isinstance(node, (ast.AnnAssign, ast.AugAssign)):
+            targets = [node.target]
+        names += [t.id for t in targets if isinstance(t, ast.Name)]
+    return names
+
+
+def _injected(history: Sequence[str]) -> tuple[list[str], list[str]]:
+    """(names papermill injected, names the parameters cell declares) from a kernel's input
+    history; two empty lists when no parameters were injected."""
+    for i in range(len(history) - 1, 0, -1):
+        if history[i].startswith(_INJECTED):
+            return _assigned(history[i]), _assigned(history[i - 1])
+    return [], []
+
+
+def unknown_injected(history: Sequence[str]) -> list[str]:
+    """Names papermill injected (``-p NAME VALUE``) that the notebook's parameters cell does not
+    define, from a kernel's input history (IPython's ``In``: the sources of the cells run so
+    far, in order; papermill's injected cell follows the parameters cell). papermill itself
+    only warns on them, so a typo (``-p f 10``) would run the paper's setting. ``[]`` when no
+    parameters were injected (e.g. an interactive run).
+    """
+    injected, declared = _injected(history)
+    return [n for n in injected if n not in set(declared)]
+
+
+def _kernel_history() -> list[str]:
+    """The input history of the IPython kernel this runs in (``[]`` outside IPython)."""
+    try:
+        from IPython import get_ipython
+    except ImportError:  # pragma: no cover - IPython comes with the notebook dependencies
+        return []
+    shell = get_ipython()
+    return list(shell.user_ns.get("In", [])) if shell is not None else []
+
+
 def check(**params) -> dict:
     """Check a notebook's parameters; return them (integers as ``int``, lists as tuples).
+
+    Run in a notebook executed by papermill, it first rejects a parameter papermill injected
+    that the notebook's parameters cell does not define (:func:`unknown_injected`).
 
     Known names: ``task`` (one of the paper's tasks), ``jobs`` (a positive integer or -1),
     the integers of ``_INTEGERS`` (``trials``, ``iterations``, ``seed``, ``F``, ``K``,
@@ -79,6 +132,13 @@ def check(**params) -> dict:
     Raises:
         ParameterError: naming the first bad parameter, its value and what is allowed.
     """
+    history = _kernel_history()
+    unknown = unknown_injected(history)
+    if unknown:
+        raise ParameterError(
+            f"unknown parameter {unknown[0]!r} passed to the notebook; its parameters are "
+            f"{', '.join(_injected(history)[1])}"
+        )
     out: dict = {}
     for name, value in params.items():
         if name == "task":

@@ -226,6 +226,27 @@ def test_bad_parameter_stops_notebook(tmp_path, monkeypatch, name, parameters, m
     assert not list((tmp_path / "results").rglob("*.json.gz"))
 
 
+def test_unknown_injected_reads_papermills_cell_after_the_parameters_cell():
+    params = 'task = "point-mass"\ntrials = 11\nF = 10'
+    assert notebook.unknown_injected(["", params, "# Parameters\nf = 10\ntrials = 3\n"]) == ["f"]
+    assert notebook.unknown_injected(["", params, "# Parameters\nF = 1\n", "p = 2"]) == []
+    assert notebook.unknown_injected(["", params, "p = notebook.check(F=F)"]) == []  # no papermill
+    assert notebook.unknown_injected([]) == []
+
+
+def test_misspelt_parameter_stops_notebook(tmp_path, monkeypatch):
+    """papermill only warns on a name the parameters cell lacks; the check cell stops on it."""
+    monkeypatch.setenv("MBMF_RESULTS", str(tmp_path / "results"))
+    monkeypatch.setenv("MBMF_FIGURES", str(tmp_path / "figures"))
+    with pytest.raises(papermill.PapermillExecutionError) as err:
+        _execute(tmp_path, "fig3", f=10)
+    assert err.value.ename == "ParameterError"
+    assert "unknown parameter 'f' passed to the notebook; its parameters are task," in (
+        err.value.evalue
+    )
+    assert not list((tmp_path / "figures").rglob("*.png"))
+
+
 def test_notebook_computes_a_setting_that_is_not_stored(tmp_path, monkeypatch):
     """fig1 with settings nobody stored: the trials are computed, stored and plotted."""
     monkeypatch.setenv("MBMF_RESULTS", str(tmp_path / "results"))
