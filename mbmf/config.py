@@ -13,10 +13,10 @@ from dataclasses import asdict, dataclass, fields
 __all__ = ["Config", "LABEL_PATTERN", "METHODS", "ConfigError"]
 
 METHODS = ("mf", "mb", "mb+mf", "mbmf")
+"""The methods of the paper (Section 6.1, "Baselines details")."""
 LABEL_PATTERN = re.compile(r"^(MF|MB|MB\+MF|MBMF)(?: \(([KF])=(\d+)\))?$")
 """The form of :attr:`Config.label` (``"MF"``, ``"MB+MF (K=5)"``, ``"MBMF (F=10)"``): groups
 method, ``"K"`` or ``"F"``, and its value."""
-"""The methods of the paper (Section 6.1, "Baselines details")."""
 
 
 class ConfigError(ValueError):

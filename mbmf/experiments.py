@@ -36,6 +36,7 @@ __all__ = [
     "compute_projection",
     "compute_seconds",
     "connect",
+    "model_bias",
     "optimal_policy",
     "paper_configs",
     "prefix_config",
@@ -481,11 +482,53 @@ def summary_table(
         .reset_index()
     )
     table["label"] = final.groupby(_GROUP, sort=False)["label"].first().to_numpy()
-    tasks = list(dict.fromkeys(table["task"]))  # in order of appearance
-    table["_task"] = pd.Categorical(table["task"], categories=tasks, ordered=True)
-    table["_method"] = table["method"].map(_METHOD_ORDER)
-    table = table.sort_values(["_task", "_method", "K", "F"], kind="stable")
-    return table[columns].reset_index(drop=True)
+    return _paper_order(table)[columns].reset_index(drop=True)
+
+
+def _paper_order(table: pd.DataFrame) -> pd.DataFrame:
+    """Rows of per-configuration ``table`` by task (in order of appearance), then MF, MB,
+    MB+MF by K, MBMF by F."""
+    tasks = list(dict.fromkeys(table["task"]))
+    table = table.assign(
+        _task=pd.Categorical(table["task"], categories=tasks, ordered=True),
+        _method=table["method"].map(_METHOD_ORDER),
+    )
+    return table.sort_values(["_task", "_method", "K", "F"], kind="stable")
+
+
+def model_bias(frame: pd.DataFrame) -> pd.DataFrame:
+    """How far the model-based cost was from the true one where the methods went: over
+    every proposal ``theta'`` made with a dynamics model (MB's argmin of ``J_L``, MBMF's
+    maximum of EI, MB+MF's first ``K`` iterations), the error ``J_L(theta') - J(theta')``.
+
+    A negative error means the model promised a lower cost than the real system gave
+    (optimism, which draws MB and MBMF to policies that disappoint); MF has no model and
+    no row.
+
+    Args:
+        frame: a frame of :func:`mbmf.results.results_frame`.
+
+    Returns:
+        One row per configuration in the paper's order: ``task``, ``label``, ``n``
+        (proposals), ``median`` and ``mean`` of ``J_L - J``, ``median_abs`` (median of
+        ``|J_L - J|``), ``optimistic`` (share of proposals with ``J_L < J``).
+    """
+    columns = ["task", "label", "n", "median", "mean", "median_abs", "optimistic"]
+    rows = frame[(frame["phase"] != "init") & np.isfinite(frame["model_cost"])]
+    rows = rows[np.isfinite(rows["cost"])]
+    if rows.empty:
+        return pd.DataFrame(columns=columns)
+    rows = rows.assign(
+        error=rows["model_cost"] - rows["cost"],
+        abs_error=(rows["model_cost"] - rows["cost"]).abs(),
+        optimistic=rows["model_cost"] < rows["cost"],
+    )
+    grouped = rows.groupby(_GROUP, sort=False)
+    table = grouped["error"].agg(n="count", median="median", mean="mean").reset_index()
+    table["median_abs"] = grouped["abs_error"].median().to_numpy()
+    table["optimistic"] = grouped["optimistic"].mean().to_numpy()
+    table["label"] = grouped["label"].first().to_numpy()
+    return _paper_order(table)[columns].reset_index(drop=True)
 
 
 # ------------------------------------------------------------------ compute

@@ -250,7 +250,7 @@ def notebooks(trials: int) -> dict[str, list]:
             ),
             new_code_cell(
                 f"{IMPORTS}\n"
-                "from mbmf.experiments import PAPER, PAPER_TRIALS\n\n"
+                "from mbmf.experiments import PAPER, PAPER_TRIALS, model_bias\n\n"
                 "p = notebook.check(task=task, trials=trials, iterations=iterations, seed=seed, "
                 "jobs=jobs)\n"
                 'spec = PAPER[p["task"]]\n'
@@ -277,6 +277,14 @@ def notebooks(trials: int) -> dict[str, list]:
                 '    verdict = "holds" if claim.holds else "does NOT hold"\n'
                 '    print(f"{claim.claim}: {verdict} ({claim.evidence})")'
             ),
+            new_markdown_cell(
+                "How far the model-based cost was from the true one where the model-based "
+                "methods went (`mbmf.experiments.model_bias`): over every policy proposed with "
+                "a dynamics model, the error `J_L(theta') - J(theta')` (median and mean), its "
+                "median size, and the share of proposals where the model was optimistic "
+                "(`J_L < J`). MF has no model; MB+MF's rows are its first K (MB) iterations."
+            ),
+            new_code_cell('model_bias(frame).drop(columns="task").set_index("label").round(2)'),
         ]
     return nbs
 

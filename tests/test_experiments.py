@@ -23,6 +23,7 @@ from mbmf.experiments import (
     PAPER,
     SchedulerError,
     SweepError,
+    model_bias,
     optimal_policy,
     paper_configs,
     run_sweep,
@@ -294,6 +295,29 @@ def test_summary_table(reference):
     assert at0[at0["label"] == "MF"].iloc[0]["mean"] == pytest.approx(np.mean(init))
     with pytest.raises(ValueError, match="iteration 7"):
         summary_table(results, iteration=7)
+
+
+def test_model_bias(reference):
+    """J_L - J over the proposals made with a model, recomputed from the records."""
+    results, store = reference
+    table = model_bias(store.to_frame())
+    assert list(table["label"]) == ["MB", "MB+MF (K=1)", "MBMF (F=1)"]  # MF has no model
+    for label, row in table.set_index("label").iterrows():
+        errors = np.array(
+            [
+                rec.model_cost - rec.cost
+                for r in results
+                if r.config.label == label
+                for rec in r.records
+                if rec.phase != "init" and np.isfinite(rec.model_cost)
+            ]
+        )
+        assert row["n"] == errors.size > 0
+        assert row["median"] == pytest.approx(np.median(errors))
+        assert row["mean"] == pytest.approx(np.mean(errors))
+        assert row["median_abs"] == pytest.approx(np.median(np.abs(errors)))
+        assert row["optimistic"] == pytest.approx(np.mean(errors < 0))
+    assert model_bias(store.to_frame().iloc[:0]).empty
 
 
 def test_optimal_policy_is_stored_and_reloaded(tmp_path, monkeypatch):
