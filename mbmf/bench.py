@@ -297,21 +297,26 @@ def plot_scaling(scaling: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def machine_info() -> dict:
+    """Python version, processor, CPU count and the BLAS libraries loaded (for the JSON)."""
+    return {
+        "python": platform.python_version(),
+        "processor": platform.processor() or platform.machine(),
+        "cpus": _cpu_count(),
+        "blas": [
+            {k: i.get(k) for k in ("internal_api", "version", "architecture", "num_threads")}
+            for i in threadpool_info()
+        ],
+    }
+
+
 def run_benchmark(quick: bool = False, log=print) -> dict:
     """Run every part of the benchmark; returns the JSON-ready dictionary."""
     cfg = Config()
     point = make_task("point-mass")
     result: dict = {
         "quick": quick,
-        "machine": {
-            "python": platform.python_version(),
-            "processor": platform.processor() or platform.machine(),
-            "cpus": _cpu_count(),
-            "blas": [
-                {k: i.get(k) for k in ("internal_api", "version", "architecture", "num_threads")}
-                for i in threadpool_info()
-            ],
-        },
+        "machine": machine_info(),
         "settings": cfg.to_dict(),
     }
     with threadpool_limits(limits=1, user_api="blas"):
@@ -490,9 +495,17 @@ def main(argv: list[str] | None = None) -> int:
         help="only the dynamics-model fits, GPy's optimiser against the numpy VFE fit",
     )
     args = parser.parse_args(argv)
+    if args.from_json and not args.from_json.is_file():
+        parser.error(f"--from-json: no such file: {args.from_json}")
     if args.refit_only:
+        if args.from_json or args.markdown:
+            parser.error("--refit-only takes --quick and --json only")
         with threadpool_limits(limits=1, user_api="blas"):
-            run_refit(args.quick, lambda line: print(line, flush=True))
+            refits = run_refit(args.quick, lambda line: print(line, flush=True))
+        if args.json:
+            record = {"machine": machine_info(), "quick": args.quick, "refit": refits}
+            args.json.write_text(json.dumps(record, indent=2) + "\n")
+            print(f"wrote {args.json}")
         return 0
     if args.from_json:
         result = json.loads(args.from_json.read_text())

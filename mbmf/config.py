@@ -40,7 +40,7 @@ class Config:
     F: int = 1
     """MBMF: refit the dynamics model and redefine ``J_L`` every ``F`` iterations."""
     K: int = 0
-    """MB+MF: number of MB iterations before switching to BO (``0 <= K < iterations``)."""
+    """MB+MF: number of MB iterations before switching to BO (``1 <= K < iterations``)."""
     iterations: int = 25
     """Executions on the real system after the initial policies (the x axis of the paper's
     learning curves)."""
@@ -56,11 +56,12 @@ class Config:
     """Bound on the dynamics GPs' training set (farthest-point subset beyond it, the newest
     quarter always kept)."""
     gp_inducing: int = 100
-    """Inducing inputs of each sparse (VFE) dynamics GP; 0 for exact GPs."""
+    """Inducing inputs of each sparse (VFE) dynamics GP (at least 2); 0 for exact GPs."""
     gp_restarts: int = 2
     """Random restarts of the first dynamics-model fit (later fits warm-start)."""
     surface_restarts: int = 2
-    """Random restarts of each response-surface fit (besides the warm start)."""
+    """Random restarts of each response-surface fit (besides GPy's default start; the loop
+    builds a new surface every iteration)."""
     seed: int = 0
     """Trial seed: fixes the initial policies, the common random numbers and all restarts."""
 
@@ -94,6 +95,10 @@ class Config:
         _at_least(self, "seed", 0)
         _at_least(self, "F", 1)
         _at_least(self, "K", 0)
+        if self.gp_inducing == 1:
+            raise ConfigError("gp_inducing must be 0 (exact GPs) or at least 2; got 1")
+        if method == "mb+mf" and self.K < 1:
+            raise ConfigError(f"K must be at least 1 for mb+mf (K=0 would be MF); got {self.K}")
         if method == "mb+mf" and self.K >= self.iterations:
             raise ConfigError(
                 f"K must be smaller than iterations ({self.iterations}) for mb+mf; got {self.K}"

@@ -1,7 +1,8 @@
 """Reproduce the paper: ``python -m mbmf.reproduce`` (what ``make reproduce`` runs).
 
-For now this checks the installation and renders a frame of each task into ``figures/``;
-the notebooks of every figure and table are added as they are built.
+It checks the installation and renders a frame of each task into ``figures/``
+(``figures/<task>.png``); ``make reproduce`` then runs ``mbmf reproduce`` for the paper's
+trials and notebooks.
 """
 
 from __future__ import annotations

@@ -225,6 +225,15 @@ def test_task_definition(task: mbmf.Task) -> None:
     assert inside.mean() > 0.9
 
 
+def test_sample_theta_is_the_generators_normal_draws_clipped_to_the_box(task: mbmf.Task) -> None:
+    draws = task.sample_theta(np.random.default_rng(1), 2000)
+    normal = np.random.default_rng(1).standard_normal((2000, task.n_params))
+    np.testing.assert_array_equal(draws, np.clip(normal, task.theta_low, task.theta_high))
+    assert np.any(draws == task.theta_high) and np.any(draws == task.theta_low)  # some clipped
+    other = task.sample_theta(np.random.default_rng(2), 2000)
+    assert not np.array_equal(draws, other)  # the generator passed in decides the draws
+
+
 # ----------------------------------------------------------------------------- input checks
 @pytest.mark.parametrize(
     ("action", "match"),

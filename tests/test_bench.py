@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from mbmf.bench import bench_refit
+from mbmf.bench import bench_refit, main
 from mbmf.task import make_task
 
 
@@ -17,6 +18,28 @@ def test_bench_refit_compares_both_fits_on_the_same_data():
     assert np.isclose(
         r["gpy"]["first_fit_log_likelihood"], r["numpy"]["first_fit_log_likelihood"], rtol=1e-3
     )
-    assert r["refit_speedup"] > 0
-    assert r["log_likelihood_diff_min"] <= r["log_likelihood_diff_max"]
-    assert r["numpy_better_refits"] + r["gpy_better_refits"] <= 2
+    # The summary is what the per-refit records say.
+    g, n = r["gpy"], r["numpy"]
+    assert r["refit_speedup"] == pytest.approx(g["refit_s_mean"] / n["refit_s_mean"])
+    diff = np.subtract(n["refit_log_likelihoods"], g["refit_log_likelihoods"])
+    assert r["log_likelihood_diff_min"] == pytest.approx(diff.min())
+    assert r["log_likelihood_diff_max"] == pytest.approx(diff.max())
+    tol = 1e-6 * np.abs(g["refit_log_likelihoods"])
+    assert r["numpy_better_refits"] == int((diff > tol).sum())
+    assert r["gpy_better_refits"] == int((-diff > tol).sum())
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--from-json", "missing.json"], "--from-json: no such file: missing.json"),
+        (["--refit-only", "--markdown", "x.md"], "--refit-only takes --quick and --json only"),
+    ],
+)
+def test_bad_arguments_are_refused(args, message, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exit_:
+        main(args)
+    assert exit_.value.code == 2
+    assert message in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []

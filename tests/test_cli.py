@@ -56,6 +56,8 @@ def free_port() -> int:
         (["--F", "0"], "F must be at least 1"),
         (["--K", "-1"], "K must be at least 0"),
         (["--method", "mb+mf", "--K", "2"], "K must be smaller than iterations"),
+        (["--method", "mb+mf"], "K must be at least 1 for mb+mf"),
+        (["--gp-inducing", "1"], "gp_inducing must be 0 (exact GPs) or at least 2"),
         (["--trials", "0"], "trials must be at least 1"),
         (["--seed-start", "-3"], "seed must be at least 0"),
         (["--task", "cartpole"], "task must be one of"),

@@ -14,7 +14,6 @@ Comparison with scipy (same ``maxfun``, same tolerances, both ``locally_biased``
 from __future__ import annotations
 
 import dataclasses
-import time
 
 import numpy as np
 import pytest
@@ -202,20 +201,21 @@ def test_one_call_per_iteration():
     np.testing.assert_array_equal(res.y, hartmann6(res.X))
 
 
-def test_batching_saves_overhead():
-    """With 1 ms per call, one call per iteration is much cheaper than one per point."""
+def test_batching_calls_once_per_iteration():
+    """Batched DIRECT scores all points of an iteration in one call (scipy's: one per point),
+    which is what saves the per-call overhead (measured by ``mbmf.bench``, not here)."""
+    calls = []
 
-    def slow(X):
-        time.sleep(1e-3)
+    def counted(X):
+        calls.append(np.atleast_2d(X).shape[0])
         return sphere10(X)
 
-    t0 = time.perf_counter()
-    ours = minimize(slow, [-5] * 10, [5] * 10, maxfun=300, vol_tol=0.0)
-    t1 = time.perf_counter()
-    ref = minimize_scipy(slow, [-5] * 10, [5] * 10, maxfun=300, vol_tol=0.0)
-    t2 = time.perf_counter()
-    assert ref.n_batches == ref.nfev and ours.n_batches == ours.nit < ours.nfev / 5
-    assert t1 - t0 < (t2 - t1) / 3
+    ours = minimize(counted, [-5] * 10, [5] * 10, maxfun=300, vol_tol=0.0)
+    assert ours.n_batches == ours.nit == len(calls) < ours.nfev / 5
+    assert sum(calls) == ours.nfev
+    calls.clear()
+    ref = minimize_scipy(counted, [-5] * 10, [5] * 10, maxfun=300, vol_tol=0.0)
+    assert ref.n_batches == ref.nfev == len(calls)
 
 
 # --------------------------------------------------------------------------------------------

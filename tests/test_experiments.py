@@ -325,7 +325,14 @@ def test_optimal_policy_is_stored_and_reloaded(tmp_path, monkeypatch):
     opt = optimal_policy("point-mass", budget=24, seed=0, store=store)
     (path,) = (tmp_path / "optimal").iterdir()
     assert path.name.startswith("point-mass-") and path.suffix == ".json"
-    assert opt.theta.shape == (mbmf_task_params("point-mass"),) and np.isfinite(opt.cost)
+    assert opt.theta.shape == (mbmf_task_params("point-mass"),)
+    # The stored cost is the true system's cost of the stored policy (a rollout with the
+    # search's seed), and the search beat the zero policy it could have returned.
+    from mbmf.task import make_task, rollout
+
+    task = make_task("point-mass")
+    assert opt.cost == rollout(task, opt.theta, seed=0).cost
+    assert opt.cost < rollout(task, np.zeros(task.n_params), seed=0).cost
 
     def no_search(*args, **kwargs):
         raise AssertionError("searched again instead of loading")

@@ -10,6 +10,7 @@ from conftest import toy_transitions
 
 from mbmf.models import DynamicsModel, GPDynamics
 from mbmf.models.gp import farthest_point_subset
+from mbmf.types import Transitions
 
 
 @pytest.fixture(scope="module", params=[None, 40], ids=["exact", "sparse"])
@@ -50,7 +51,25 @@ def test_prediction_is_accurate_on_held_out_data(fitted):
     mean, var = fitted.predict(test.states, test.actions)
     err = np.abs(mean - test.next_states)
     assert np.median(err) < 0.01  # state changes are of size ~0.1
-    assert np.all(var > 0)
+
+
+def _noisy(data: Transitions, rng: np.random.Generator, sd: float) -> Transitions:
+    noise = sd * rng.standard_normal(data.next_states.shape)
+    return Transitions(data.states, data.actions, data.next_states + noise)
+
+
+@pytest.mark.parametrize("inducing", [None, 40], ids=["exact", "sparse"])
+def test_predictive_variance_is_calibrated(inducing):
+    """On data with Gaussian noise (sd 0.01), the standardised errors ``|mu - s'| / sd_pred``
+    on held-out transitions behave like |N(0, 1)|: about 95% below 2, median about 0.67."""
+    model = GPDynamics(max_points=150, restarts=1, inducing=inducing)
+    train = _noisy(toy_transitions(np.random.default_rng(0), 200), np.random.default_rng(7), 0.01)
+    model.fit(train, np.random.default_rng(1))
+    test = _noisy(toy_transitions(np.random.default_rng(3), 400), np.random.default_rng(8), 0.01)
+    mean, var = model.predict(test.states, test.actions)
+    z = np.abs(mean - test.next_states) / np.sqrt(var)
+    assert 0.9 <= np.mean(z < 2) <= 0.99
+    assert 0.55 <= np.median(z) <= 0.85
 
 
 def test_restarts_keep_best_snapshot():

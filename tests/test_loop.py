@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 
+import GPy
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ import pytest
 import mbmf
 from mbmf.config import Config, ConfigError
 from mbmf.loop import run_task, run_trial
+from mbmf.models import GPDynamics
 from mbmf.task import SimulationDivergedError, Task
 
 TINY = dict(
@@ -29,7 +31,7 @@ class Cart(gym.Env):
     """A 1-D cart defined only here: state (x, v), force in [-1, 1], goal x = 1."""
 
     def __init__(self, render_mode=None, blow_up: bool = False):
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float64)
+        self.observation_space = gym.spaces.Box(-1e3, 1e3, (2,), np.float64)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
         self.blow_up = blow_up
 
@@ -142,10 +144,16 @@ def test_mb_plus_mf_repeats_mb_prefix_and_can_reuse_it():
 
 
 def test_users_own_environment_runs():
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(Cart(), skip_render_check=True)
     for method in ("mf", "mbmf"):
         result = run_task(cart_task(), method=method, seed=0, **TINY)
-        assert len(result.records) == TINY["n_init"] + TINY["iterations"]
-        assert np.isfinite(result.final_cost)
+        check_records(result, result.config)
+        assert result.config.task == "cart" and result.config.method == method
+        # MBMF really used its model-based prior on the user's task.
+        used_model = [r.n_jl > 0 for r in result.records[TINY["n_init"] :]]
+        assert all(used_model) if method == "mbmf" else not any(used_model)
 
 
 def test_diverging_simulation_is_reported_not_fed_to_gp(caplog):
@@ -159,6 +167,13 @@ def test_diverging_simulation_is_reported_not_fed_to_gp(caplog):
     diverged = [r for r in result.records if r.diverged]
     assert diverged  # seed 0: some initial draws N(0, I) push the cart backwards
     assert all(np.isnan(r.cost) for r in diverged)
+    # Only the finite transitions before the divergence enter D1.
+    before = [0] + [r.n_transitions for r in result.records[:-1]]
+    for n_before, r in zip(before, result.records, strict=True):
+        if r.diverged:
+            with pytest.raises(SimulationDivergedError) as again:
+                mbmf.rollout(task, np.asarray(r.theta), seed=0)
+            assert r.n_transitions - n_before == len(again.value.partial) < task.horizon
     assert "non-finite" in caplog.text
     assert np.all(np.isfinite([r.best_cost for r in result.records]))
 
@@ -170,6 +185,8 @@ def test_diverging_simulation_is_reported_not_fed_to_gp(caplog):
         ({"K": -1}, "K"),
         ({"method": "mb+mf", "K": 3}, "K"),
         ({"method": "mb+mf", "K": 5}, "K"),
+        ({"method": "mb+mf", "K": 0}, "K must be at least 1 for mb\\+mf"),
+        ({"gp_inducing": 1}, "gp_inducing"),
         ({"task": "nope"}, "task"),
         ({"method": "ppo"}, "method"),
         ({"F": 2.5}, "F"),
@@ -204,8 +221,17 @@ def test_batching_does_not_change_results(method):
 
 def test_sparse_dynamics_model_runs_in_the_loop():
     cfg = Config(method="mb", seed=1, **dict(TINY, gp_max_points=100, gp_inducing=20))
-    result = run_trial(cfg)
+    models = []
+
+    def factory(c: Config) -> GPDynamics:
+        models.append(GPDynamics(max_points=c.gp_max_points, inducing=c.gp_inducing))
+        return models[-1]
+
+    result = run_trial(cfg, model_factory=factory)
     check_records(result, cfg)
+    assert len(models) == 1
+    for gp in models[0].models:
+        assert isinstance(gp, GPy.core.SparseGP) and gp.Z.shape[0] == 20
 
 
 def test_first_rollout_diverging_does_not_break_bo_methods():

@@ -11,12 +11,14 @@ from mbmf.models import GPDynamics
 from mbmf.types import Transitions
 
 
-@pytest.fixture(scope="module")
-def setup():
+@pytest.fixture(scope="module", params=[None, 40], ids=["exact", "sparse"])
+def setup(request):
+    """The point mass and a dynamics model fitted on 4 random rollouts: exact GPs, or the
+    sparse (VFE) GPs of the paper-scale runs."""
     task = mbmf.make_task("point-mass")
     rng = np.random.default_rng(0)
     parts = [mbmf.rollout(task, th).transitions() for th in task.sample_theta(rng, 4)]
-    model = GPDynamics(max_points=120, restarts=0)
+    model = GPDynamics(max_points=120, restarts=0, inducing=request.param)
     model.fit(Transitions.concatenate(parts), np.random.default_rng(1))
     noise = draw_common_noise(np.random.default_rng(2), task.horizon, 8, task.state_dim)
     return task, model, noise
@@ -67,11 +69,16 @@ def test_common_random_numbers(setup):
     assert ModelCost(task, model, a)(theta) == va
 
 
-def test_trajectories_shape_and_start(setup):
+def test_trajectories_are_the_particles_behind_j_l(setup):
     task, model, noise = setup
-    traj = ModelCost(task, model, noise).trajectories(np.zeros(task.n_params))
+    jl = ModelCost(task, model, noise)
+    theta = task.sample_theta(np.random.default_rng(9), 1)[0]
+    traj = jl.trajectories(theta)
     assert traj.shape == (8, task.horizon + 1, task.state_dim)
     np.testing.assert_array_equal(traj[:, 0], np.broadcast_to(task.start_state, (8, 4)))
+    # J_L is the particles' mean summed running cost (Eq. 2) over these trajectories.
+    per_particle = task.running_cost(traj[:, 1:]).sum(1)
+    np.testing.assert_allclose(per_particle.mean(), jl(theta), rtol=1e-12)
 
 
 def test_bad_shapes(setup):

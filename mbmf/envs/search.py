@@ -195,6 +195,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0, help="random seed")
     parser.add_argument("--quiet", action="store_true", help="only print the result")
     args = parser.parse_args(argv)
+    if args.task not in task_names():
+        parser.error(f"unknown task {args.task!r}; one of: {', '.join(task_names())}")
+    if args.budget < 10:
+        parser.error(f"--budget must be at least 10 rollouts; got {args.budget}")
     theta, cost = search(args.task, args.budget, args.seed, verbose=not args.quiet)
     print(f"task: {args.task}  budget: {args.budget}  seed: {args.seed}")
     print(f"cost J(theta) = {cost!r}")
