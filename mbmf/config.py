@@ -10,13 +10,19 @@ import numbers
 import re
 from dataclasses import asdict, dataclass, fields
 
-__all__ = ["Config", "LABEL_PATTERN", "METHODS", "ConfigError"]
+__all__ = ["Config", "KEYED_IF_CHANGED", "LABEL_PATTERN", "METHODS", "ConfigError"]
 
 METHODS = ("mf", "mb", "mb+mf", "mbmf")
 """The methods of the paper (Section 6.1, "Baselines details")."""
 LABEL_PATTERN = re.compile(r"^(MF|MB|MB\+MF|MBMF)(?: \(([KF])=(\d+)\))?$")
 """The form of :attr:`Config.label` (``"MF"``, ``"MB+MF (K=5)"``, ``"MBMF (F=10)"``): groups
 method, ``"K"`` or ``"F"``, and its value."""
+
+
+KEYED_IF_CHANGED = ("surface_lengthscale_prior",)
+"""Fields added after results were first stored: they enter a trial's store key
+(:func:`mbmf.results.config_key`) only when they differ from their default, so the trials
+stored before a field existed keep their keys (they ran with its default)."""
 
 
 class ConfigError(ValueError):
@@ -62,6 +68,10 @@ class Config:
     surface_restarts: int = 2
     """Random restarts of each response-surface fit (besides GPy's default start; the loop
     builds a new surface every iteration)."""
+    surface_lengthscale_prior: int = 1
+    """1: the response surface's hyperparameters are MAP with a dimension-scaled log-normal
+    prior on the lengthscale (the default, for every BO method alike); 0: plain ML-II, as
+    the paper's text says (see docs/method.md)."""
     seed: int = 0
     """Trial seed: fixes the initial policies, the common random numbers and all restarts."""
 
@@ -92,6 +102,10 @@ class Config:
         _at_least(self, "gp_restarts", 0)
         _at_least(self, "gp_inducing", 0)
         _at_least(self, "surface_restarts", 0)
+        if self.surface_lengthscale_prior not in (0, 1):
+            raise ConfigError(
+                f"surface_lengthscale_prior must be 0 or 1; got {self.surface_lengthscale_prior}"
+            )
         _at_least(self, "seed", 0)
         _at_least(self, "F", 1)
         _at_least(self, "K", 0)

@@ -31,8 +31,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from mbmf.config import Config
+from mbmf.config import KEYED_IF_CHANGED, Config
 from mbmf.loop import IterationRecord, TrialResult
+
+_DEFAULTS = {f.name: f.default for f in fields(Config)}
 
 __all__ = [
     "TIMING_FIELDS",
@@ -72,9 +74,17 @@ def canonical_json(obj: Any) -> str:
 
 
 def config_key(config: Config, version: str | None = None) -> str:
-    """The store key of a trial: sha256 (hex) of its full configuration and the version."""
+    """The store key of a trial: sha256 (hex) of its full configuration and the version.
+
+    The fields of :data:`mbmf.config.KEYED_IF_CHANGED` count only when they differ from
+    their default (the trials stored before they existed ran with the default).
+    """
     version = _version() if version is None else version
-    text = canonical_json({"config": config.to_dict(), "version": version})
+    settings = config.to_dict()
+    for name in KEYED_IF_CHANGED:
+        if settings[name] == _DEFAULTS[name]:
+            del settings[name]
+    text = canonical_json({"config": settings, "version": version})
     return hashlib.sha256(text.encode()).hexdigest()
 
 

@@ -58,6 +58,7 @@ def free_port() -> int:
         (["--method", "mb+mf", "--K", "2"], "K must be smaller than iterations"),
         (["--method", "mb+mf"], "K must be at least 1 for mb+mf"),
         (["--gp-inducing", "1"], "gp_inducing must be 0 (exact GPs) or at least 2"),
+        (["--surface-lengthscale-prior", "2"], "surface_lengthscale_prior must be 0 or 1"),
         (["--trials", "0"], "trials must be at least 1"),
         (["--seed-start", "-3"], "seed must be at least 0"),
         (["--task", "cartpole"], "task must be one of"),

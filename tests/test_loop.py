@@ -200,6 +200,26 @@ def test_bad_configuration_names_the_field(changes, field):
         Config(**{**TINY, **changes})
 
 
+def test_surface_lengthscale_prior_switch_reaches_the_surface(monkeypatch):
+    """surface_lengthscale_prior=0 fits the response surface by plain ML-II."""
+    import mbmf.loop as loop_module
+
+    seen = []
+    real = loop_module.ResponseSurface
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs["lengthscale_prior"])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(loop_module, "ResponseSurface", spy)
+    with_prior = run_trial(Config(method="mf", seed=6, **TINY))
+    ml2 = run_trial(Config(method="mf", seed=6, surface_lengthscale_prior=0, **TINY))
+    assert seen == [True] * TINY["iterations"] + [False] * TINY["iterations"]
+    n = TINY["n_init"]
+    assert [r.theta for r in ml2.records[:n]] == [r.theta for r in with_prior.records[:n]]
+    assert [r.theta for r in ml2.records[n:]] != [r.theta for r in with_prior.records[n:]]
+
+
 def test_config_normalises_unused_fields_and_labels():
     assert Config(method="mf", F=10, K=4).F == 1
     assert Config(method="MBMF", F=10).label == "MBMF (F=10)"

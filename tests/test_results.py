@@ -10,7 +10,7 @@ from dataclasses import fields
 import pytest
 
 import mbmf
-from mbmf.config import Config
+from mbmf.config import Config, ConfigError
 from mbmf.loop import IterationRecord, TrialResult, run_trial
 from mbmf.results import (
     ResultStore,
@@ -135,7 +135,9 @@ def test_key_depends_on_every_field_and_the_version():
     for base in bases:
         for f in fields(Config):
             value = getattr(base, f.name)
-            if isinstance(value, int):
+            if f.name == "surface_lengthscale_prior":
+                variants.append(base.replace(**{f.name: 1 - value}))  # 0 or 1
+            elif isinstance(value, int):
                 variants.append(base.replace(**{f.name: value + 1}))
     distinct = {canonical_json(c.to_dict()): c for c in variants}
     keys = {config_key(c) for c in distinct.values()}
@@ -143,6 +145,23 @@ def test_key_depends_on_every_field_and_the_version():
     assert len({config_key(bases[0], version=v) for v in ("0.0.0", "0.0.1", None)}) == 3
     # Equal trials have equal keys (unused fields are normalised by Config).
     assert config_key(Config(method="mf", F=7)) == config_key(Config(method="mf", F=1))
+
+
+def test_fields_added_later_enter_the_key_only_when_changed():
+    """Trials stored before a field existed ran with its default: the key of a default
+    configuration is the key of the fields that existed then, so those trials are found."""
+    import hashlib
+
+    from mbmf.config import KEYED_IF_CHANGED
+
+    cfg = Config(task="arm-push", method="mbmf", F=10, seed=3)
+    old_fields = {k: v for k, v in cfg.to_dict().items() if k not in KEYED_IF_CHANGED}
+    text = canonical_json({"config": old_fields, "version": mbmf.__version__})
+    assert config_key(cfg) == hashlib.sha256(text.encode()).hexdigest()
+    changed = cfg.replace(surface_lengthscale_prior=0)
+    assert config_key(changed) != config_key(cfg)
+    with pytest.raises(ConfigError, match="surface_lengthscale_prior must be 0 or 1"):
+        cfg.replace(surface_lengthscale_prior=2)
 
 
 def test_other_package_version_is_ignored(tmp_path, monkeypatch):
