@@ -52,6 +52,7 @@ _use_agg_when_headless()
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Circle, Rectangle  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from mbmf.config import LABEL_PATTERN, METHODS  # noqa: E402
 from mbmf.experiments import summary_table  # noqa: E402
@@ -317,6 +318,7 @@ def learning_curves(
     ax.set_xlabel("Iteration")
     ax.set_ylabel("Cost of the best policy so far")
     ax.set_xlim(0, int(stats["iteration"].max()))
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # iterations are whole numbers
     ax.grid(alpha=0.3)
     ax.legend(frameon=False)
     if title:
