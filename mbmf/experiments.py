@@ -514,15 +514,12 @@ def model_bias(frame: pd.DataFrame) -> pd.DataFrame:
         ``|J_L - J|``), ``optimistic`` (share of proposals with ``J_L < J``).
     """
     columns = ["task", "label", "n", "median", "mean", "median_abs", "optimistic"]
-    rows = frame[(frame["phase"] != "init") & np.isfinite(frame["model_cost"])]
-    rows = rows[np.isfinite(rows["cost"])]
+    proposed = frame["phase"] != "init"
+    rows = frame[proposed & np.isfinite(frame["model_cost"]) & np.isfinite(frame["cost"])]
     if rows.empty:
         return pd.DataFrame(columns=columns)
-    rows = rows.assign(
-        error=rows["model_cost"] - rows["cost"],
-        abs_error=(rows["model_cost"] - rows["cost"]).abs(),
-        optimistic=rows["model_cost"] < rows["cost"],
-    )
+    error = rows["model_cost"] - rows["cost"]
+    rows = rows.assign(error=error, abs_error=error.abs(), optimistic=error < 0)
     grouped = rows.groupby(_GROUP, sort=False)
     table = grouped["error"].agg(n="count", median="median", mean="mean").reset_index()
     table["median_abs"] = grouped["abs_error"].median().to_numpy()

@@ -132,12 +132,12 @@ def check(**params) -> dict:
     Raises:
         ParameterError: naming the first bad parameter, its value and what is allowed.
     """
-    history = _kernel_history()
-    unknown = unknown_injected(history)
+    injected, declared = _injected(_kernel_history())
+    unknown = [n for n in injected if n not in declared]
     if unknown:
         raise ParameterError(
             f"unknown parameter {unknown[0]!r} passed to the notebook; its parameters are "
-            f"{', '.join(_injected(history)[1])}"
+            f"{', '.join(declared)}"
         )
     out: dict = {}
     for name, value in params.items():
