@@ -1,0 +1,121 @@
+"""Ablation: the response surface fitted by plain ML-II instead of MAP (docs/method.md).
+
+Every stored paper trial fits the response surface's hyperparameters by MAP with a
+log-normal prior on the lengthscales (``Config.surface_lengthscale_prior = 1``); the paper
+says ML-II. This script runs the methods that use the surface (MF, MBMF F=1/5/10) with
+``surface_lengthscale_prior = 0`` on the same seeds, and compares them with the stored
+paper trials seed by seed::
+
+    python scripts/ablation_surface_prior.py --seeds 0 10 --jobs 2   # run (resumes)
+    python scripts/ablation_surface_prior.py --report                # compare what is stored
+
+The comparison uses only seeds stored under both settings. MB does not use the surface
+and MB+MF(K) uses it only after K iterations, so they are left out.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pandas as pd
+
+from mbmf.experiments import PAPER, paper_configs, run_sweep, summary_table
+from mbmf.results import ResultStore
+
+TASKS = ("point-mass", "arm-push")
+
+
+def ablation_configs(task: str, seeds: range, prior: int):
+    """The configurations of ``task`` that use the surface, with the given prior flag."""
+    configs = []
+    for seed in seeds:
+        configs += [
+            c
+            for c in paper_configs(task, trials=1, seed_start=seed, surface_lengthscale_prior=prior)
+            if c.method in ("mf", "mbmf")
+        ]
+    return configs
+
+
+def report(store: ResultStore, seeds: range) -> pd.DataFrame:
+    """Final best cost under both settings on the seeds stored for both; one row per config."""
+    rows = []
+    for task in TASKS:
+        pairs = [
+            (a, b)
+            for a, b in zip(
+                ablation_configs(task, seeds, 1), ablation_configs(task, seeds, 0), strict=True
+            )
+            if store.has(a) and store.has(b)
+        ]
+        if not pairs:
+            continue
+        for prior in (1, 0):
+            table = summary_table(store.to_frame(p[1 - prior] for p in pairs))
+            for _, r in table.iterrows():
+                rows.append(
+                    {
+                        "task": task,
+                        "label": r["label"],
+                        "surface fit": "MAP (default)" if prior else "ML-II",
+                        "mean": r["mean"],
+                        "std": r["std"],
+                        "n": int(r["n"]),
+                    }
+                )
+        # Paired difference ML-II - MAP per configuration (same seed, same initial data).
+        for label in dict.fromkeys(a.label for a, _ in pairs):
+            d = np.array(
+                [
+                    store.load(b).records[-1].best_cost - store.load(a).records[-1].best_cost
+                    for a, b in pairs
+                    if a.label == label
+                ]
+            )
+            se = d.std(ddof=1) / np.sqrt(len(d)) if len(d) > 1 else float("nan")
+            rows.append(
+                {
+                    "task": task,
+                    "label": label,
+                    "surface fit": "ML-II - MAP (paired)",
+                    "mean": d.mean(),
+                    "std": se,
+                    "n": len(d),
+                }
+            )
+    out = pd.DataFrame(rows)
+    if not out.empty:
+        out = out.sort_values(["task", "label", "surface fit"], kind="stable")
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--task", action="append", choices=TASKS, help="task (repeatable; default both)")
+    p.add_argument("--seeds", type=int, nargs=2, default=(0, 30), metavar=("FIRST", "STOP"))
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--report", action="store_true", help="only compare what is stored")
+    a = p.parse_args()
+    if a.seeds[0] < 0 or a.seeds[1] <= a.seeds[0]:
+        p.error(f"--seeds needs 0 <= FIRST < STOP; got {a.seeds[0]} {a.seeds[1]}")
+    seeds = range(*a.seeds)
+    store = ResultStore()
+    if not a.report:
+        store.check_writable()
+        for seed in seeds:
+            for task in a.task or TASKS:
+                configs = ablation_configs(task, range(seed, seed + 1), 0)
+                run_sweep(configs, store, jobs=a.jobs, progress=False)
+                print(f"{task} seed {seed}: {len(configs)} ablation trials stored", flush=True)
+    table = report(store, seeds)
+    if table.empty:
+        print("no seed is stored under both settings")
+        return
+    iters = {t: PAPER[t].iterations for t in TASKS}
+    print(f"best cost after the last iteration ({iters}); paired rows: mean difference and its SE")
+    print(table.to_string(index=False, float_format=lambda x: f"{x:.2f}"))
+
+
+if __name__ == "__main__":
+    main()
