@@ -38,6 +38,7 @@ __all__ = [
     "connect",
     "model_bias",
     "optimal_policy",
+    "paired_differences",
     "paper_configs",
     "prefix_config",
     "run_sweep",
@@ -526,6 +527,69 @@ def model_bias(frame: pd.DataFrame) -> pd.DataFrame:
     table["optimistic"] = grouped["optimistic"].mean().to_numpy()
     table["label"] = grouped["label"].first().to_numpy()
     return _paper_order(table)[columns].reset_index(drop=True)
+
+
+def paired_differences(frame: pd.DataFrame, reference: str = "MB") -> pd.DataFrame:
+    """Every configuration against ``reference``, trial by trial on the same seeds.
+
+    Trials with the same seed share their initial policies and their random streams, so
+    the difference of two methods on one seed is free of the seed-to-seed spread that
+    dominates the standard deviations of Tables 1 and 2. This gives that difference, and
+    its standard error over the seeds both configurations have.
+
+    Args:
+        frame: a frame of :func:`mbmf.results.results_frame`.
+        reference: the label to compare with (one configuration of it per task).
+
+    Returns:
+        One row per configuration other than the reference, in the paper's order:
+        ``task``, ``label``, ``n`` (seeds stored for both), ``final`` (mean over those
+        seeds of the difference of the best cost after the last iteration the two share)
+        and ``final_se`` (its standard error; NaN for one seed), ``curve`` and
+        ``curve_se`` (the same for the best cost averaged over iterations ``0 .. T``,
+        i.e. the area between the two learning curves divided by ``T + 1``). Negative
+        means better than the reference.
+    """
+    columns = ["task", "label", "n", "final", "final_se", "curve", "curve_se"]
+    if frame.empty:
+        return pd.DataFrame(columns=columns)
+    best = frame.groupby(["key", "iteration"], sort=False).tail(1)  # best so far per iteration
+    rows = []
+    for task, of_task in best.groupby("task", sort=False):
+        ref = of_task[of_task["label"] == reference]
+        if ref.empty:
+            continue
+        if ref["key"].nunique() != ref["seed"].nunique():
+            raise ValueError(f"{reference!r} has more than one configuration on {task}")
+        ref = ref.set_index(["seed", "iteration"])["best_cost"]
+        others = of_task[of_task["label"] != reference]
+        for settings, group in others.groupby([g for g in _GROUP if g != "task"], sort=False):
+            mine = group.set_index(["seed", "iteration"])["best_cost"]
+            both = pd.concat([mine, ref], axis=1, keys=["mine", "ref"], join="inner")
+            if both.empty:
+                continue
+            diff = (both["mine"] - both["ref"]).groupby(level="seed")
+            final, curve = diff.last(), diff.mean()  # index sorted: last = latest iteration
+            rows.append(
+                {
+                    "task": task,
+                    "label": group["label"].iloc[0],
+                    "n": len(final),
+                    "final": final.mean(),
+                    "final_se": _standard_error(final),
+                    "curve": curve.mean(),
+                    "curve_se": _standard_error(curve),
+                    **dict(zip([g for g in _GROUP if g != "task"], settings, strict=True)),
+                }
+            )
+    if not rows:
+        return pd.DataFrame(columns=columns)
+    return _paper_order(pd.DataFrame(rows))[columns].reset_index(drop=True)
+
+
+def _standard_error(x: pd.Series) -> float:
+    """Standard error of the mean of ``x`` (NaN for fewer than two values)."""
+    return float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else float("nan")
 
 
 # ------------------------------------------------------------------ compute

@@ -250,7 +250,8 @@ def notebooks(trials: int) -> dict[str, list]:
             ),
             new_code_cell(
                 f"{IMPORTS}\n"
-                "from mbmf.experiments import PAPER, PAPER_TRIALS, model_bias\n\n"
+                "from mbmf.experiments import (\n"
+                "    PAPER,\n    PAPER_TRIALS,\n    model_bias,\n    paired_differences,\n)\n\n"
                 "p = notebook.check(task=task, trials=trials, iterations=iterations, seed=seed, "
                 "jobs=jobs)\n"
                 'spec = PAPER[p["task"]]\n'
@@ -285,6 +286,19 @@ def notebooks(trials: int) -> dict[str, list]:
                 "(`J_L < J`). MF has no model; MB+MF's rows are its first K (MB) iterations."
             ),
             new_code_cell('model_bias(frame).drop(columns="task").set_index("label").round(2)'),
+            new_markdown_cell(
+                "Each method against MB on the same seeds (`mbmf.experiments."
+                "paired_differences`): trials with the same seed share their initial policies, "
+                "so the per-seed difference is free of the seed-to-seed spread in the table "
+                "above. `final` is the mean difference of the final best cost, `curve` that of "
+                "the best cost averaged over the iterations (the area between the learning "
+                "curves); `_se` are their standard errors over the seeds. Negative: better "
+                "than MB."
+            ),
+            new_code_cell(
+                'paired_differences(frame, reference="MB").drop(columns="task")'
+                '.set_index("label").round(2)'
+            ),
         ]
     return nbs
 

@@ -25,6 +25,7 @@ from mbmf.experiments import (
     SweepError,
     model_bias,
     optimal_policy,
+    paired_differences,
     paper_configs,
     run_sweep,
     summary_table,
@@ -318,6 +319,57 @@ def test_model_bias(reference):
         assert row["median_abs"] == pytest.approx(np.median(np.abs(errors)))
         assert row["optimistic"] == pytest.approx(np.mean(errors < 0))
     assert model_bias(store.to_frame().iloc[:0]).empty
+
+
+def test_paired_differences(reference):
+    """Differences to MB on the seeds both have, recomputed from the trials' best costs."""
+    results, store = reference
+    table = paired_differences(store.to_frame())
+    assert list(table["label"]) == ["MF", "MB+MF (K=1)", "MBMF (F=1)"]
+    (mb,) = [r for r in results if r.config.method == "mb"]
+    for label, row in table.set_index("label").iterrows():
+        (r,) = [r for r in results if r.config.label == label and r.config.seed == 0]
+        diff = r.best_costs - mb.best_costs  # only seed 0 has an MB trial
+        assert row["n"] == 1 and np.isnan(row["final_se"]) and np.isnan(row["curve_se"])
+        assert row["final"] == pytest.approx(diff[-1])
+        assert row["curve"] == pytest.approx(diff.mean())
+    assert (table["final"] != 0).any()  # the methods did differ
+    # Against MF (two seeds), with a standard error over them.
+    vs_mf = paired_differences(store.to_frame(), reference="MF").set_index("label")
+    assert vs_mf.loc["MB", "final"] == pytest.approx(-table.set_index("label").loc["MF", "final"])
+    assert paired_differences(store.to_frame(), reference="nobody").empty
+    assert paired_differences(store.to_frame().iloc[:0]).empty
+    two = store.to_frame()
+    two = two[two["method"] == "mf"]
+    table = paired_differences(two.assign(label=np.where(two["seed"] == 0, "MF", "other")), "MF")
+    assert table.empty  # no seed in common
+
+
+def test_paired_differences_standard_error():
+    """Two seeds: the mean and sample standard error of the per-seed differences."""
+    import pandas as pd
+
+    rows = []
+    for seed, (a, b) in enumerate([(3.0, 1.0), (5.0, 4.0)]):
+        for label, method, cost in (("MB", "mb", a), ("MF", "mf", b)):
+            c = tiny(method, seed)
+            for it in range(3):
+                rows.append(
+                    {
+                        "key": f"{label}{seed}",
+                        "label": label,
+                        "iteration": it,
+                        "best_cost": cost + 2 - it,
+                        **c.to_dict(),
+                    }
+                )
+    table = paired_differences(pd.DataFrame(rows))
+    (row,) = table.itertuples()
+    d = np.array([1.0 - 3.0, 4.0 - 5.0])
+    assert (
+        row.n == 2 and row.final == pytest.approx(d.mean()) and row.curve == pytest.approx(d.mean())
+    )
+    assert row.final_se == pytest.approx(d.std(ddof=1) / np.sqrt(2))
 
 
 def test_optimal_policy_is_stored_and_reloaded(tmp_path, monkeypatch):
