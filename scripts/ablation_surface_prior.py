@@ -85,8 +85,15 @@ def report(store: ResultStore, seeds: range) -> pd.DataFrame:
                 }
             )
     out = pd.DataFrame(rows)
-    if not out.empty:
-        out = out.sort_values(["task", "label", "surface fit"], kind="stable")
+    if not out.empty:  # paper order (tasks as in TASKS, then MF, MBMF by F); stable within
+        rank = {
+            (t, c.label): i
+            for i, (t, c) in enumerate(
+                (t, c) for t in TASKS for c in ablation_configs(t, range(1), 0)
+            )
+        }
+        out["_rank"] = [rank[k] for k in zip(out["task"], out["label"], strict=True)]
+        out = out.sort_values("_rank", kind="stable").drop(columns="_rank")
     return out
 
 
