@@ -38,6 +38,7 @@ __all__ = [
     "connect",
     "model_bias",
     "optimal_policy",
+    "paired_curves",
     "paired_differences",
     "paper_configs",
     "prefix_config",
@@ -551,10 +552,62 @@ def paired_differences(frame: pd.DataFrame, reference: str = "MB") -> pd.DataFra
         means better than the reference.
     """
     columns = ["task", "label", "n", "final", "final_se", "curve", "curve_se"]
-    if frame.empty:
-        return pd.DataFrame(columns=columns)
-    best = frame.groupby(["key", "iteration"], sort=False).tail(1)  # best so far per iteration
     rows = []
+    for head, diff in _paired_diffs(frame, reference):
+        per_seed = diff.groupby(level="seed")
+        final, curve = per_seed.last(), per_seed.mean()  # sorted: last = latest iteration
+        rows.append(
+            {
+                **head,
+                "n": len(final),
+                "final": final.mean(),
+                "final_se": _standard_error(final),
+                "curve": curve.mean(),
+                "curve_se": _standard_error(curve),
+            }
+        )
+    if not rows:
+        return pd.DataFrame(columns=columns)
+    return _paper_order(pd.DataFrame(rows))[columns].reset_index(drop=True)
+
+
+def paired_curves(frame: pd.DataFrame, reference: str = "MB") -> pd.DataFrame:
+    """:func:`paired_differences` iteration by iteration: the learning curve of every
+    configuration minus that of ``reference``, on the seeds both have.
+
+    Returns:
+        One row per configuration (other than the reference, paper's order) and iteration:
+        ``task``, ``label``, ``iteration``, ``mean`` (over the seeds of the difference of
+        the best cost so far), ``se`` (its standard error; NaN for one seed), ``n`` (seeds).
+    """
+    columns = ["task", "label", "iteration", "mean", "se", "n"]
+    parts = []
+    for head, diff in _paired_diffs(frame, reference):
+        per_it = diff.groupby(level="iteration")
+        part = pd.DataFrame(
+            {
+                "mean": per_it.mean(),
+                "se": per_it.agg(_standard_error),
+                "n": per_it.count(),
+            }
+        ).reset_index()
+        parts.append(part.assign(**head))
+    if not parts:
+        return pd.DataFrame(columns=columns)
+    order = _paper_order(pd.concat(parts, ignore_index=True))
+    return order.sort_values(["_task", "_method", "K", "F", "iteration"], kind="stable")[
+        columns
+    ].reset_index(drop=True)
+
+
+def _paired_diffs(frame: pd.DataFrame, reference: str):
+    """``(head, diff)`` per configuration of ``frame`` other than ``reference``: ``head``
+    holds its ``task``, ``label`` and settings, ``diff`` its best cost so far minus the
+    reference's, indexed by ``(seed, iteration)`` (sorted) over the pairs both have."""
+    if frame.empty:
+        return
+    settings = [g for g in _GROUP if g != "task"]
+    best = frame.groupby(["key", "iteration"], sort=False).tail(1)  # best so far per iteration
     for task, of_task in best.groupby("task", sort=False):
         ref = of_task[of_task["label"] == reference]
         if ref.empty:
@@ -563,28 +616,14 @@ def paired_differences(frame: pd.DataFrame, reference: str = "MB") -> pd.DataFra
             raise ValueError(f"{reference!r} has more than one configuration on {task}")
         ref = ref.set_index(["seed", "iteration"])["best_cost"]
         others = of_task[of_task["label"] != reference]
-        for settings, group in others.groupby([g for g in _GROUP if g != "task"], sort=False):
+        for values, group in others.groupby(settings, sort=False):
             mine = group.set_index(["seed", "iteration"])["best_cost"]
             both = pd.concat([mine, ref], axis=1, keys=["mine", "ref"], join="inner")
             if both.empty:
                 continue
-            diff = (both["mine"] - both["ref"]).groupby(level="seed")
-            final, curve = diff.last(), diff.mean()  # index sorted: last = latest iteration
-            rows.append(
-                {
-                    "task": task,
-                    "label": group["label"].iloc[0],
-                    "n": len(final),
-                    "final": final.mean(),
-                    "final_se": _standard_error(final),
-                    "curve": curve.mean(),
-                    "curve_se": _standard_error(curve),
-                    **dict(zip([g for g in _GROUP if g != "task"], settings, strict=True)),
-                }
-            )
-    if not rows:
-        return pd.DataFrame(columns=columns)
-    return _paper_order(pd.DataFrame(rows))[columns].reset_index(drop=True)
+            head = {"task": task, "label": group["label"].iloc[0]}
+            head.update(zip(settings, values, strict=True))
+            yield head, (both["mine"] - both["ref"]).sort_index()
 
 
 def _standard_error(x: pd.Series) -> float:

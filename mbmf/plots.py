@@ -55,7 +55,7 @@ from matplotlib.patches import Circle, Rectangle  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from mbmf.config import LABEL_PATTERN, METHODS  # noqa: E402
-from mbmf.experiments import summary_table  # noqa: E402
+from mbmf.experiments import paired_curves, summary_table  # noqa: E402
 from mbmf.loop import TrialResult  # noqa: E402
 from mbmf.task import SimulationDivergedError, Task, make_task, rollout  # noqa: E402
 
@@ -71,6 +71,7 @@ __all__ = [
     "filmstrip_figure",
     "final_costs_figure",
     "learning_curves",
+    "paired_figure",
     "results_table",
     "save",
     "style",
@@ -764,6 +765,50 @@ def final_costs_figure(frame: pd.DataFrame, task: str, *, seed: int = 0) -> Figu
     counts = f"{n.min()} to {n.max()}" if n.nunique() > 1 else f"{n.iloc[0]}"
     ax.set_title(f"{task}: final best cost per trial ({counts} trials)")
     ax.grid(axis="y", alpha=0.3)
+    return fig
+
+
+def paired_figure(frame: pd.DataFrame, task: str, *, reference: str = "MB") -> Figure:
+    """Every method's learning curve minus ``reference``'s on the same seeds
+    (:func:`mbmf.experiments.paired_curves`): mean over the seeds (line) +- its standard
+    error (band), one panel per family (MF, MB+MF, MBMF). Below zero is better than the
+    reference; the band shows whether a difference is more than seed-to-seed noise.
+
+    Args:
+        frame: results (:func:`mbmf.results.results_frame`); the rows of ``task`` are drawn.
+        task: the task.
+        reference: the label subtracted (drawn as the zero line).
+    """
+    rows = _one_task(frame, task)
+    _final_stats(rows, task)  # one configuration per label
+    curves = paired_curves(rows, reference)
+    if curves.empty:
+        raise ValueError(f"no trial of {task!r} shares a seed with a {reference!r} trial")
+    labels = list(dict.fromkeys(curves["label"]))
+    styles = style(labels)
+    families = list(dict.fromkeys(_parse_label(lab)[0] or lab for lab in labels))
+    fig = Figure(figsize=(3.3 * len(families) + 0.6, 3.6), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(families), sharey=True))
+    n = curves["n"].astype(int)
+    for ax, family in zip(axes, families, strict=True):
+        ax.axhline(0.0, color="k", lw=1, alpha=0.6)
+        for label in labels:
+            if (_parse_label(label)[0] or label) != family:
+                continue
+            c = curves[curves["label"] == label]
+            it, mean = c["iteration"].to_numpy(), c["mean"].to_numpy(dtype=float)
+            se = np.nan_to_num(c["se"].to_numpy(dtype=float))
+            kw = styles[label]
+            ax.plot(it, mean, label=label, lw=2, markevery=max(1, len(it) // 8), **kw)
+            ax.fill_between(it, mean - se, mean + se, color=kw["color"], alpha=0.18, lw=0)
+        ax.set_xlabel("Iteration")
+        ax.set_xlim(0, int(curves["iteration"].max()))
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.grid(alpha=0.3)
+        ax.legend(frameon=False, fontsize="small")
+    axes[0].set_ylabel(f"best cost so far minus {reference}'s")
+    counts = f"{n.min()} to {n.max()}" if n.nunique() > 1 else f"{n.iloc[0]}"
+    fig.suptitle(f"{task}: against {reference} on the same seeds ({counts} seeds; mean ± SE)")
     return fig
 
 

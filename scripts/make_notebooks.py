@@ -299,6 +299,16 @@ def notebooks(trials: int) -> dict[str, list]:
                 'paired_differences(frame, reference="MB").drop(columns="task")'
                 '.set_index("label").round(2)'
             ),
+            new_markdown_cell(
+                "The same iteration by iteration (`mbmf.plots.paired_figure`): each learning "
+                "curve minus MB's on the same seeds, mean +- standard error. Where a band "
+                "covers zero, the method and MB are not told apart by these trials."
+            ),
+            new_code_cell(
+                'fig = plots.paired_figure(frame, p["task"], reference="MB")\n'
+                f'plots.save(fig, notebook.figure_name("table{number}", p) + "-paired")\n'
+                "fig"
+            ),
         ]
     return nbs
 

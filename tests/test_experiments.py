@@ -25,6 +25,7 @@ from mbmf.experiments import (
     SweepError,
     model_bias,
     optimal_policy,
+    paired_curves,
     paired_differences,
     paper_configs,
     run_sweep,
@@ -343,6 +344,23 @@ def test_paired_differences(reference):
     two = two[two["method"] == "mf"]
     table = paired_differences(two.assign(label=np.where(two["seed"] == 0, "MF", "other")), "MF")
     assert table.empty  # no seed in common
+
+
+def test_paired_curves_are_the_per_iteration_differences(reference):
+    results, store = reference
+    curves = paired_curves(store.to_frame())
+    assert list(dict.fromkeys(curves["label"])) == ["MF", "MB+MF (K=1)", "MBMF (F=1)"]
+    (mb,) = [r for r in results if r.config.method == "mb"]
+    for label, c in curves.groupby("label", sort=False):
+        (r,) = [r for r in results if r.config.label == label and r.config.seed == 0]
+        assert list(c["iteration"]) == list(range(len(mb.best_costs)))
+        np.testing.assert_allclose(c["mean"], r.best_costs - mb.best_costs)
+        assert (c["n"] == 1).all() and c["se"].isna().all()
+    # The curve's average over the iterations is paired_differences' "curve" column.
+    table = paired_differences(store.to_frame()).set_index("label")
+    means = curves.groupby("label")["mean"].mean()
+    np.testing.assert_allclose(means[table.index], table["curve"])
+    assert paired_curves(store.to_frame(), reference="nobody").empty
 
 
 def test_paired_differences_standard_error():

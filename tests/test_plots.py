@@ -332,3 +332,29 @@ def test_final_costs_figure_dots_and_bars_match_the_table():
     np.testing.assert_array_equal(
         again.axes[0].collections[0].get_offsets(), ax.collections[0].get_offsets()
     )
+
+
+def test_paired_figure_lines_are_mean_differences_and_bands_their_se():
+    rng = np.random.default_rng(7)
+    labels = ["MF", "MB", "MB+MF (K=5)", "MBMF (F=1)", "MBMF (F=10)"]
+    trials = _random_trials(rng, labels, seeds=4)
+    frame = results_frame(trials)
+    fig = plots.paired_figure(frame, "point-mass", reference="MB")
+    assert [[line.get_label() for line in ax.lines[1:]] for ax in fig.axes] == [
+        ["MF"],
+        ["MB+MF (K=5)"],
+        ["MBMF (F=1)", "MBMF (F=10)"],
+    ]
+    mb = np.array([t.best_costs for t in trials if t.config.label == "MB"])  # seeds 0-3
+    for ax in fig.axes:
+        assert list(ax.lines[0].get_ydata()) == [0.0, 0.0]  # the reference
+        bands = [c for c in ax.collections if isinstance(c, PolyCollection)]
+        for line, band in zip(ax.lines[1:], bands, strict=True):
+            mine = np.array([t.best_costs for t in trials if t.config.label == line.get_label()])
+            d = mine - mb
+            np.testing.assert_allclose(line.get_ydata(), d.mean(axis=0))
+            verts = band.get_paths()[0].vertices
+            ys = verts[np.isclose(verts[:, 0], 2), 1]
+            np.testing.assert_allclose(ys.max() - ys.min(), 2 * d[:, 2].std(ddof=1) / np.sqrt(4))
+    with pytest.raises(ValueError, match="shares a seed"):
+        plots.paired_figure(frame, "point-mass", reference="MB+MF (K=7)")
