@@ -155,14 +155,15 @@ def _committed(name: str):
 
 @pytest.mark.parametrize("name", NOTEBOOKS)
 def test_committed_notebook_is_executed_and_clean(name):
-    """Committed executed (so nbval compares real outputs), with its figure, and without
+    """Committed executed (so nbval compares real outputs), with its figures, and without
     anything that differs between runs or machines."""
     nb = _committed(name)
     code = [c for c in nb.cells if c.cell_type == "code"]
     assert all(c.execution_count is not None for c in code), "a cell was never executed"
     assert not any(o.get("output_type") == "error" for c in code for o in c.outputs)
     images = [o for c in code for o in c.outputs if "image/png" in o.get("data", {})]
-    assert len(images) == 1
+    saved = sum(c.source.count("plots.save(") for c in code)
+    assert saved >= 1 and len(images) == saved  # every figure it saves is shown
     assert "papermill" not in nb.metadata
     text = nbformat.writes(nb)
     for marker in ("/work/", "/home/", "/tmp/", "0x7f", "Warning"):
