@@ -222,6 +222,20 @@ def _run(args) -> int:
     return 0
 
 
+_NAMED_BY_LABEL = {"task", "method", "K", "F", "seed", "iterations"}
+
+
+def _changed_settings(config) -> str:
+    """``"n_particles=10, surface_lengthscale_prior=0"``: the settings of a
+    :class:`~mbmf.config.Config` that differ from the defaults, besides those its label
+    and task name."""
+    return ", ".join(
+        f"{name}={getattr(config, name)}"
+        for name, default in _config_defaults().items()
+        if name not in _NAMED_BY_LABEL and getattr(config, name) != default
+    )
+
+
 def _status(args) -> int:
     from mbmf.experiments import PAPER, compute_projection, paper_configs
 
@@ -258,12 +272,13 @@ def _status(args) -> int:
     others: dict[tuple, int] = {}
     for c in stored:
         if store.key(c) not in paper_keys:
-            k = (c.task, c.label, c.iterations)
+            k = (c.task, c.label, c.iterations, _changed_settings(c))
             others[k] = others.get(k, 0) + 1
     if others:
         print("\nother configurations stored:")
-        for (task, label, iterations), n in sorted(others.items()):
-            print(f"  {task} {label} ({iterations} iterations): {n} trial(s)")
+        for (task, label, iterations, changed), n in sorted(others.items()):
+            extra = f", {changed}" if changed else ""
+            print(f"  {task} {label} ({iterations} iterations{extra}): {n} trial(s)")
     optimal = _optimal_policies(store)
     if optimal:
         print("\noptimal policies (search on the true system, Fig. 2):")

@@ -128,7 +128,10 @@ def test_run_then_status(tmp_path, capsys):
     assert "paper set, point-mass (25 iterations):" in out
     assert "paper set, arm-push (20 iterations):" in out
     assert re.search(r"^ +MBMF \(F=10\) +0/30 +missing 30$", out, re.M)
-    assert "point-mass MBMF (F=1) (2 iterations): 2 trial(s)" in out
+    assert (
+        "point-mass MBMF (F=1) (2 iterations, n_init=2, n_particles=4, direct_maxfun=40, "
+        "gp_max_points=50, gp_restarts=0, surface_restarts=0): 2 trial(s)"
+    ) in out
     assert "1 stored trial(s) of other package versions are ignored (0.0.1: 1)" in out
 
 
@@ -143,6 +146,18 @@ def test_status_counts_paper_trials(tmp_path, capsys, monkeypatch):
     assert re.search(r"^ +MF +1/30 +missing 29 +[0-9.]+ core-s per trial$", out, re.M)
     assert re.search(r"^ +MB +0/30 +missing 30$", out, re.M)
     assert re.search(r"about [0-9.]+ core-hours .*; 480 more trial\(s\) of configurations", out)
+    # Trials outside the paper set are listed with the settings that set them apart.
+    for changes in (dict(iterations=2), dict(surface_lengthscale_prior=0, n_particles=7)):
+        fake.config = cfg.replace(**changes)
+        store.save(fake)
+    assert main(["status", "--results", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "stored trials: 3" in out
+    assert "  point-mass MF (2 iterations): 1 trial(s)" in out
+    assert (
+        "  point-mass MF (25 iterations, n_particles=7, surface_lengthscale_prior=0): 1 trial(s)"
+        in out
+    )
 
 
 def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypatch):
