@@ -110,11 +110,15 @@ def main() -> None:
     store = ResultStore()
     if not a.report:
         store.check_writable()
-        for seed in seeds:
-            for task in a.task or TASKS:
-                configs = ablation_configs(task, range(seed, seed + 1), 0)
-                run_sweep(configs, store, jobs=a.jobs, progress=False)
-                print(f"{task} seed {seed}: {len(configs)} ablation trials stored", flush=True)
+        # One sweep over every seed (in seed order), so that no core waits for the slowest
+        # trial of a seed; each trial is stored as it finishes.
+        configs = [
+            c
+            for seed in seeds
+            for task in a.task or TASKS
+            for c in ablation_configs(task, range(seed, seed + 1), 0)
+        ]
+        run_sweep(configs, store, jobs=a.jobs)
     table = report(store, seeds)
     if table.empty:
         print("no seed is stored under both settings")
