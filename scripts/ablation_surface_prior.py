@@ -60,30 +60,39 @@ def report(store: ResultStore, seeds: range) -> pd.DataFrame:
                         "label": r["label"],
                         "surface fit": "MAP (default)" if prior else "ML-II",
                         "mean": r["mean"],
-                        "std": r["std"],
+                        "std / SE": r["std"],
                         "n": int(r["n"]),
                     }
                 )
-        # Paired difference ML-II - MAP per configuration (same seed, same initial data).
+
+        # Paired differences per configuration (same seed, same initial policies): ML-II
+        # against MAP, and each of them against MB (which has no surface).
+        def final(config) -> float:
+            return store.load(config).records[-1].best_cost
+
+        def mb(config):
+            return config.replace(method="mb", F=1, surface_lengthscale_prior=1)
+
+        comparisons = {
+            "ML-II - MAP (paired)": lambda a, b: final(b) - final(a),
+            "MAP - MB (paired)": lambda a, b: final(a) - final(mb(a)),
+            "ML-II - MB (paired)": lambda a, b: final(b) - final(mb(a)),
+        }
         for label in dict.fromkeys(a.label for a, _ in pairs):
-            d = np.array(
-                [
-                    store.load(b).records[-1].best_cost - store.load(a).records[-1].best_cost
-                    for a, b in pairs
-                    if a.label == label
-                ]
-            )
-            se = d.std(ddof=1) / np.sqrt(len(d)) if len(d) > 1 else float("nan")
-            rows.append(
-                {
-                    "task": task,
-                    "label": label,
-                    "surface fit": "ML-II - MAP (paired)",
-                    "mean": d.mean(),
-                    "std": se,
-                    "n": len(d),
-                }
-            )
+            mine = [(a, b) for a, b in pairs if a.label == label and store.has(mb(a))]
+            for name, diff in comparisons.items():
+                d = np.array([diff(a, b) for a, b in mine])
+                se = d.std(ddof=1) / np.sqrt(len(d)) if len(d) > 1 else float("nan")
+                rows.append(
+                    {
+                        "task": task,
+                        "label": label,
+                        "surface fit": name,
+                        "mean": d.mean() if len(d) else float("nan"),
+                        "std / SE": se,
+                        "n": len(d),
+                    }
+                )
     out = pd.DataFrame(rows)
     if not out.empty:  # paper order (tasks as in TASKS, then MF, MBMF by F); stable within
         rank = {
@@ -124,7 +133,10 @@ def main() -> None:
         print("no seed is stored under both settings")
         return
     iters = {t: PAPER[t].iterations for t in TASKS}
-    print(f"best cost after the last iteration ({iters}); paired rows: mean difference and its SE")
+    print(
+        f"best cost after the last iteration ({iters}); paired rows: mean difference over "
+        "the seeds and its standard error"
+    )
     print(table.to_string(index=False, float_format=lambda x: f"{x:.2f}"))
 
 
