@@ -292,8 +292,8 @@ def plot_scaling(scaling: dict, path: Path) -> None:
         ax.legend(fontsize=8)
     fig.suptitle("Cost of the model-based cost J_L (point mass, 50 steps)")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    fig.savefig(path.with_suffix(".pdf"))
+    fig.savefig(path, dpi=120, metadata={"Software": None})  # no timestamps: reruns match
+    fig.savefig(path.with_suffix(".pdf"), metadata={"CreationDate": None, "ModDate": None})
     plt.close(fig)
 
 
