@@ -292,8 +292,9 @@ def plot_scaling(scaling: dict, path: Path) -> None:
         ax.legend(fontsize=8)
     fig.suptitle("Cost of the model-based cost J_L (point mass, 50 steps)")
     fig.tight_layout()
-    fig.savefig(path, dpi=120, metadata={"Software": None})  # no timestamps: reruns match
-    fig.savefig(path.with_suffix(".pdf"), metadata={"CreationDate": None, "ModDate": None})
+    from mbmf.plots import save
+
+    save(fig, path.stem, dpi=120, folder=path.parent)  # PNG and PDF, no timestamps
     plt.close(fig)
 
 

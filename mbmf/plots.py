@@ -813,9 +813,17 @@ def paired_figure(frame: pd.DataFrame, task: str, *, reference: str = "MB") -> F
 
 
 # ------------------------------------------------------------------ files
-def save(fig: Figure, name: str) -> tuple[Path, Path]:
-    """Write ``figures/<name>.png`` (150 dpi) and ``figures/<name>.pdf``
-    (:func:`mbmf.paths.figures_dir`), without timestamps so reruns give the same files.
+def save(
+    fig: Figure, name: str, *, dpi: int = 150, folder: Path | None = None
+) -> tuple[Path, Path]:
+    """Write ``<folder>/<name>.png`` (at ``dpi``) and ``<folder>/<name>.pdf``, without
+    timestamps so reruns give the same files.
+
+    Args:
+        fig: the figure.
+        name: a plain file name without suffix.
+        dpi: resolution of the PNG.
+        folder: where to write (default :func:`mbmf.paths.figures_dir`).
 
     Returns:
         The two paths (PNG, PDF).
@@ -824,8 +832,8 @@ def save(fig: Figure, name: str) -> tuple[Path, Path]:
 
     if not name or Path(name).name != name:
         raise ValueError(f"name must be a plain file name without folders; got {name!r}")
-    folder = figures_dir()
+    folder = figures_dir() if folder is None else Path(folder)
     png, pdf = folder / f"{name}.png", folder / f"{name}.pdf"
-    fig.savefig(png, dpi=150, metadata={"Software": None})
+    fig.savefig(png, dpi=dpi, metadata={"Software": None})
     fig.savefig(pdf, metadata={"CreationDate": None, "ModDate": None})
     return png, pdf
