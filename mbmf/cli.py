@@ -115,7 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
         run.add_argument(
             *flags,
             dest=name,
-            type=int,
+            type=type(default),
             default=default,
             help=f"{_first_doc_line(name)} (default {default})",
         )

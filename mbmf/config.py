@@ -10,7 +10,15 @@ import numbers
 import re
 from dataclasses import asdict, dataclass, fields
 
-__all__ = ["Config", "KEYED_IF_CHANGED", "LABEL_PATTERN", "METHODS", "ConfigError"]
+__all__ = [
+    "Config",
+    "KEYED_IF_CHANGED",
+    "LABEL_PATTERN",
+    "METHODS",
+    "PRESETS",
+    "ConfigError",
+    "preset_settings",
+]
 
 METHODS = ("mf", "mb", "mb+mf", "mbmf")
 """The methods of the paper (Section 6.1, "Baselines details")."""
@@ -19,14 +27,33 @@ LABEL_PATTERN = re.compile(r"^(MF|MB|MB\+MF|MBMF)(?: \(([KF])=(\d+)\))?$")
 method, ``"K"`` or ``"F"``, and its value."""
 
 
-KEYED_IF_CHANGED = ("surface_lengthscale_prior",)
+KEYED_IF_CHANGED = ("surface_lengthscale_prior", "gp_fit")
 """Fields added after results were first stored: they enter a trial's store key
 (:func:`mbmf.results.config_key`) only when they differ from their default, so the trials
 stored before a field existed keep their keys (they ran with its default)."""
 
 
+PRESETS: dict[str, dict[str, int | str]] = {
+    "paper": {},
+    "fast": {"gp_fit": "numpy", "n_particles": 10, "direct_maxfun": 250},
+}
+"""Named sets of :class:`Config` settings, applied to every method alike.
+
+``"paper"`` is the defaults (the committed paper results). ``"fast"`` fits the dynamics
+GPs in numpy, halves the particles of ``J_L`` (their Monte-Carlo error stays well below the
+model's bias, docs/performance.md) and halves the DIRECT budget: the whole paper in under an
+hour on two cores, compared with ``"paper"`` seed by seed in docs/performance.md."""
+
+
 class ConfigError(ValueError):
     """A configuration value is invalid; the message names the field."""
+
+
+def preset_settings(name: str) -> dict[str, int | str]:
+    """The settings of preset ``name`` (a copy); :class:`ConfigError` names the known ones."""
+    if name not in PRESETS:
+        raise ConfigError(f"preset must be one of {', '.join(PRESETS)}; got {name!r}")
+    return dict(PRESETS[name])
 
 
 @dataclass(frozen=True)
@@ -65,6 +92,11 @@ class Config:
     """Inducing inputs of each sparse (VFE) dynamics GP (at least 2); 0 for exact GPs."""
     gp_restarts: int = 2
     """Random restarts of the first dynamics-model fit (later fits warm-start)."""
+    gp_fit: str = "gpy"
+    """How the sparse dynamics GPs are fitted: ``"gpy"`` (GPy's optimiser, the paper
+    preset) or ``"numpy"`` (the same bound, starts, bounds and L-BFGS-B limits, evaluated in
+    numpy without GPy's parameter framework; about 5x faster, results differ by optimiser
+    path; :class:`mbmf.models.GPDynamics`, ``fit_backend``)."""
     surface_restarts: int = 2
     """Random restarts of each response-surface fit (besides GPy's default start; the loop
     builds a new surface every iteration)."""
@@ -102,6 +134,8 @@ class Config:
         _at_least(self, "gp_restarts", 0)
         _at_least(self, "gp_inducing", 0)
         _at_least(self, "surface_restarts", 0)
+        if self.gp_fit not in ("gpy", "numpy"):
+            raise ConfigError(f"gp_fit must be 'gpy' or 'numpy'; got {self.gp_fit!r}")
         if self.surface_lengthscale_prior not in (0, 1):
             raise ConfigError(
                 f"surface_lengthscale_prior must be 0 or 1; got {self.surface_lengthscale_prior}"

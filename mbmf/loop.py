@@ -181,6 +181,7 @@ def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> T
                 max_points=cfg.gp_max_points,
                 restarts=cfg.gp_restarts,
                 inducing=cfg.gp_inducing or None,
+                fit_backend=cfg.gp_fit,
             )
 
     result = TrialResult(config=config)

@@ -1,6 +1,7 @@
 """Run the paper's trials seed by seed: every configuration of seed 0, then of seed 1, ...
 
     python scripts/sweep_by_seed.py --task point-mass --seeds 0 30 --jobs 2
+    python scripts/sweep_by_seed.py --preset fast --seeds 0 30 --jobs 2   # mbmf.config.PRESETS
 
 Each finished trial is stored at once (``mbmf.results.ResultStore``), so the sweep can be
 stopped at any time and resumed; going seed by seed keeps the partial results balanced
@@ -12,6 +13,9 @@ from __future__ import annotations
 
 import argparse
 
+import time
+
+from mbmf.config import preset_settings
 from mbmf.experiments import paper_configs, run_sweep
 from mbmf.results import ResultStore
 
@@ -21,15 +25,23 @@ def main() -> None:
     p.add_argument("--task", action="append", help="task (repeatable; default both)")
     p.add_argument("--seeds", type=int, nargs=2, default=(0, 30), metavar=("FIRST", "STOP"))
     p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--preset", default="paper", help="settings preset (mbmf.config.PRESETS)")
     a = p.parse_args()
+    settings = preset_settings(a.preset)
+    t0 = time.perf_counter()
     tasks = a.task or ["point-mass", "arm-push"]
     store = ResultStore()
     store.check_writable()
     for seed in range(*a.seeds):
         for task in tasks:
-            configs = paper_configs(task, trials=1, seed_start=seed)
+            configs = paper_configs(task, trials=1, seed_start=seed, **settings)
             run_sweep(configs, store, jobs=a.jobs, progress=False)
-            print(f"{task} seed {seed}: {len(configs)} configurations stored", flush=True)
+            wall = time.perf_counter() - t0
+            print(
+                f"{task} seed {seed}: {len(configs)} configurations stored "
+                f"({wall / 60:.1f} min of wall time so far)",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

@@ -137,6 +137,8 @@ def test_key_depends_on_every_field_and_the_version():
             value = getattr(base, f.name)
             if f.name == "surface_lengthscale_prior":
                 variants.append(base.replace(**{f.name: 1 - value}))  # 0 or 1
+            elif f.name == "gp_fit":
+                variants.append(base.replace(gp_fit="numpy"))
             elif isinstance(value, int):
                 variants.append(base.replace(**{f.name: value + 1}))
     distinct = {canonical_json(c.to_dict()): c for c in variants}
@@ -162,6 +164,9 @@ def test_fields_added_later_enter_the_key_only_when_changed():
     assert config_key(changed) != config_key(cfg)
     with pytest.raises(ConfigError, match="surface_lengthscale_prior must be 0 or 1"):
         cfg.replace(surface_lengthscale_prior=2)
+    assert config_key(cfg.replace(gp_fit="numpy")) not in (config_key(cfg), config_key(changed))
+    with pytest.raises(ConfigError, match="gp_fit must be 'gpy' or 'numpy'"):
+        cfg.replace(gp_fit="torch")
 
 
 def test_other_package_version_is_ignored(tmp_path, monkeypatch):

@@ -124,6 +124,44 @@ class GPPredictor:
             quadratic,
         )
 
+    @classmethod
+    def from_vfe(
+        cls, hyps: list[np.ndarray], X: np.ndarray, Y: np.ndarray, Z: np.ndarray
+    ) -> GPPredictor:
+        """The posteriors of sparse (VFE) GPs computed in numpy, one per column of ``Y``.
+
+        Args:
+            hyps: per output, ``[signal variance, lengthscales (D), noise]``.
+            X: ``(N, D)`` training inputs; Y: ``(N, n_out)`` targets; Z: ``(M, D)``
+                inducing inputs shared by every output.
+
+        The same predictor as :meth:`from_gpy` of GPy ``SparseGPRegression`` models with
+        these hyperparameters, up to round-off (``tests/test_vfe.py``).
+        """
+        from mbmf.models.vfe import vfe_posterior
+
+        Xs, Xsqs, Ws, ells, vs, ns = [], [], [], [], [], []
+        D = X.shape[1]
+        for i, h in enumerate(hyps):
+            ell = np.asarray(h[1 : 1 + D], dtype=float)
+            A, alpha = vfe_posterior(h, X, Y[:, i], Z)
+            Zs = Z / ell
+            Xs.append(Zs)
+            Xsqs.append((Zs**2).sum(1))
+            Ws.append(np.concatenate([A, alpha[:, None]], axis=1))
+            ells.append(ell)
+            vs.append(float(h[0]))
+            ns.append(float(h[1 + D]))
+        return cls(
+            np.stack(Xs),
+            np.stack(Xsqs),
+            np.stack(Ws),
+            np.stack(ells),
+            np.array(vs),
+            np.array(ns),
+            True,
+        )
+
     def __post_init__(self) -> None:
         ones = np.ones(self.Xsq.shape + (1,))
         logk0 = (np.log(self.variance)[:, None] - 0.5 * self.Xsq)[..., None]
@@ -184,10 +222,12 @@ class GPDynamics:
             inputs; fit and prediction then cost ``O(N M^2)`` and ``O(M^2)`` per point
             instead of ``O(N^3)`` and ``O(N^2)``.
         fit_backend: ``"gpy"`` (GPy's optimiser) or ``"numpy"``: the sparse GPs' bound is
-            maximised by :func:`mbmf.models.vfe.fit_vfe` (the same bound, bounds,
-            parametrisation and L-BFGS-B limits as GPy's, about 3x cheaper per evaluation);
-            exact GPs always use GPy. Fits differ in round-off and optimiser path, so results
-            differ from ``"gpy"`` (which the paper runs use).
+            maximised by :func:`mbmf.models.vfe.fit_vfe` (the same bound, bounds, starts,
+            parametrisation and L-BFGS-B limits as GPy's) and the posterior computed by
+            :func:`mbmf.models.vfe.vfe_posterior`, without building GPy models (they are
+            built on demand for :attr:`models` and :meth:`predict_gpy`); exact GPs always
+            use GPy. Fits differ in round-off and optimiser path, so results differ from
+            ``"gpy"`` (the paper preset's setting; ``Config.gp_fit``).
     """
 
     def __init__(
@@ -215,7 +255,8 @@ class GPDynamics:
         self.refit_max_iters = int(refit_max_iters)
         self._params: list[np.ndarray] | None = None  # last good hyperparameters per GP
         self.predictor: GPPredictor | None = None
-        self.models: list[GPy.models.GPRegression] = []
+        self._models: list[GPy.core.GP] = []
+        self._train: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # numpy fit
         self.z_mean = self.z_std = self.y_mean = self.y_std = None
         self.n_state = 0
 
@@ -242,15 +283,15 @@ class GPDynamics:
 
         first = self._params is None
         n_restarts = self.restarts if first else self.refit_restarts
+        if self.fit_backend == "numpy" and self.inducing is not None and self.inducing < len(idx):
+            return self._fit_vfe_numpy(Zn, Yn, first, n_restarts, rng)
         models, params, total_ll, fell_back = [], [], 0.0, False
         for i in range(self.n_state):
             gp = _make_gp(Zn, Yn[:, i : i + 1], self.inducing)
             start = None if first else self._params[i]
             try:
                 iters = self.max_iters if first else self.refit_max_iters
-                best = _optimise_with_restarts(
-                    gp, start, n_restarts, iters, rng, backend=self.fit_backend
-                )
+                best = _optimise_with_restarts(gp, start, n_restarts, iters, rng)
             except (np.linalg.LinAlgError, ValueError, FloatingPointError) as err:
                 best = None
                 log.warning("GP fit of output %d failed (%s)", i, err)
@@ -265,10 +306,56 @@ class GPDynamics:
             models.append(gp)
             params.append(_get_hyp(gp))
             total_ll += float(np.asarray(gp.log_likelihood()).ravel()[0])
-        self.models = models
+        self._models, self._train = models, None
         self._params = params
         self.predictor = GPPredictor.from_gpy(models)
         return FitInfo(n_points=len(idx), log_likelihood=total_ll, fell_back=fell_back)
+
+    def _fit_vfe_numpy(
+        self, X: np.ndarray, Y: np.ndarray, first: bool, n_restarts: int, rng: np.random.Generator
+    ) -> FitInfo:
+        """``fit_backend="numpy"`` for sparse GPs: the same starts, restarts, bounds and
+        fallback as the GPy path, the bound maximised and the posterior computed in numpy."""
+        D = X.shape[1]
+        Z = X[farthest_point_subset(X, self.inducing)].copy()
+        default = np.array([1.0, *np.ones(D), 1e-2])  # GPy's initial values (_make_gp)
+        params, total_ll, fell_back = [], 0.0, False
+        for i in range(self.n_state):
+            start = default if first else self._params[i]
+            try:
+                iters = self.max_iters if first else self.refit_max_iters
+                best, ll = _optimise_numpy(X, Y[:, i], Z, start, n_restarts, iters, rng)
+            except (np.linalg.LinAlgError, ValueError, FloatingPointError) as err:
+                best = None
+                log.warning("GP fit of output %d failed (%s)", i, err)
+            if best is None:
+                if first:
+                    raise RuntimeError(f"GP dynamics fit of output {i} failed on first fit")
+                log.warning("GP output %d: keeping the previous hyperparameters", i)
+                from mbmf.models.vfe import vfe_bound
+
+                best, fell_back = self._params[i], True
+                ll = vfe_bound(np.log(best), X, Y[:, i], Z)[0]
+            params.append(np.array(best, dtype=float))
+            total_ll += float(ll)
+        self._models, self._train = [], (X, Y, Z)
+        self._params = params
+        self.predictor = GPPredictor.from_vfe(params, X, Y, Z)
+        return FitInfo(n_points=len(X), log_likelihood=total_ll, fell_back=fell_back)
+
+    @property
+    def models(self) -> list[GPy.core.GP]:
+        """The fitted GPy models, one per state dimension (built on demand after a numpy
+        fit, with its hyperparameters and inducing inputs)."""
+        if not self._models and self._train is not None:
+            X, Y, Z = self._train
+            for i, h in enumerate(self._params):
+                kern = GPy.kern.RBF(X.shape[1], ARD=True)
+                gp = GPy.models.SparseGPRegression(X, Y[:, i : i + 1], kern, Z=Z.copy())
+                gp.inducing_inputs.fix(warning=False)
+                _set_hyp(gp, h)
+                self._models.append(gp)
+        return self._models
 
     # --------------------------------------------------------------- prediction
     def normalise_inputs(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
@@ -338,35 +425,18 @@ def _optimise_with_restarts(
     restarts: int,
     max_iters: int,
     rng: np.random.Generator,
-    backend: str = "gpy",
 ) -> np.ndarray | None:
-    """ML-II with restarts; returns a *copy* of the best hyperparameters (or None).
-
-    ``backend="numpy"`` maximises a sparse GP's bound with :func:`mbmf.models.vfe.fit_vfe`
-    (same starts, same bounds) instead of ``gp.optimize``."""
-    numpy_fit = backend == "numpy" and isinstance(gp, GPy.models.SparseGPRegression)
+    """ML-II with restarts; returns a *copy* of the best hyperparameters (or None)."""
     D = gp.kern.lengthscale.size
     starts = [start if start is not None else _get_hyp(gp)]
     for _ in range(restarts):
-        p = np.concatenate(
-            [
-                [np.exp(rng.uniform(np.log(0.3), np.log(3.0)))],  # signal variance
-                np.exp(rng.uniform(np.log(0.3), np.log(10.0), size=D)),  # lengthscales
-                [np.exp(rng.uniform(np.log(1e-4), np.log(1e-1)))],  # noise
-            ]
-        )
-        starts.append(p)
+        starts.append(_random_start(rng, D))
     best, best_ll = None, -np.inf
     for p in starts:
         try:
             with np.errstate(all="ignore"), warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 p = _clip_to_bounds(np.asarray(p, float), D)
-                if numpy_fit:
-                    h, ll = _fit_numpy(gp, p, max_iters)
-                    if np.isfinite(ll) and ll > best_ll:
-                        best, best_ll = h.copy(), ll
-                    continue
                 _set_hyp(gp, p)
                 gp.optimize(messages=False, max_iters=max_iters)
             ll = float(np.asarray(gp.log_likelihood()).ravel()[0])
@@ -378,15 +448,46 @@ def _optimise_with_restarts(
     return best
 
 
-def _fit_numpy(gp: GPy.models.SparseGPRegression, start: np.ndarray, max_iters: int):
-    """:func:`mbmf.models.vfe.fit_vfe` on a GPy sparse GP's data: ``(h, bound)``."""
+def _optimise_numpy(
+    X: np.ndarray,
+    y: np.ndarray,
+    Z: np.ndarray,
+    start: np.ndarray,
+    restarts: int,
+    max_iters: int,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray | None, float]:
+    """:func:`_optimise_with_restarts` for ``backend="numpy"`` on arrays: the same starts
+    (the same draws from ``rng``), each maximised by :func:`mbmf.models.vfe.fit_vfe`;
+    returns the best ``(h, bound)`` (``(None, -inf)`` if every start failed)."""
     from mbmf.models.vfe import fit_vfe
 
-    D = gp.kern.lengthscale.size
+    D = X.shape[1]
     bounds = [_VARIANCE_BOUNDS, *[_LENGTHSCALE_BOUNDS] * D, _NOISE_BOUNDS]
-    X, y, Z = np.asarray(gp.X), np.asarray(gp.Y)[:, 0], np.asarray(gp.inducing_inputs.values)
-    h, bound = fit_vfe(start, X, y, Z, bounds, max_iters)
-    return _clip_to_bounds(h, D), bound
+    starts = [np.asarray(start, float)] + [_random_start(rng, D) for _ in range(restarts)]
+    best, best_ll = None, -np.inf
+    for p in starts:
+        try:
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                h, ll = fit_vfe(_clip_to_bounds(p, D), X, y, Z, bounds, max_iters)
+        except (np.linalg.LinAlgError, ValueError, FloatingPointError) as err:
+            log.debug("GP restart failed: %s", err)
+            continue
+        if np.isfinite(ll) and ll > best_ll:
+            best, best_ll = _clip_to_bounds(h, D), ll
+    return best, best_ll
+
+
+def _random_start(rng: np.random.Generator, D: int) -> np.ndarray:
+    """A random restart ``[signal variance, lengthscales (D), noise]`` (log-uniform)."""
+    return np.concatenate(
+        [
+            [np.exp(rng.uniform(np.log(0.3), np.log(3.0)))],  # signal variance
+            np.exp(rng.uniform(np.log(0.3), np.log(10.0), size=D)),  # lengthscales
+            [np.exp(rng.uniform(np.log(1e-4), np.log(1e-1)))],  # noise
+        ]
+    )
 
 
 def _clip_to_bounds(p: np.ndarray, D: int) -> np.ndarray:

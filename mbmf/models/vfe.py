@@ -22,7 +22,7 @@ import numpy as np
 from scipy.linalg import cho_solve, solve_triangular
 from scipy.optimize import minimize
 
-__all__ = ["vfe_bound", "fit_vfe"]
+__all__ = ["vfe_bound", "vfe_posterior", "fit_vfe"]
 
 JITTER = 1e-8
 """Added to the diagonal of ``K_mm`` (GPy's VarDTC ``const_jitter``)."""
@@ -103,6 +103,42 @@ def vfe_bound(
     grad[1 : 1 + D] = _weighted_sqdist_sum(Smn, Zs, Xs) + _weighted_sqdist_sum(Smm, Zs, Zs)
     grad[1 + D] = d_noise * noise
     return float(F), grad
+
+
+def vfe_posterior(
+    h: np.ndarray, X: np.ndarray, y: np.ndarray, Z: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The sparse posterior on the inducing inputs, in GPy's (VarDTC) form.
+
+    Args:
+        h: ``(D + 2,)`` hyperparameters ``[signal variance, lengthscales (D), noise]``.
+        X: ``(N, D)`` training inputs; y: ``(N,)`` targets; Z: ``(M, D)`` inducing inputs.
+
+    Returns:
+        ``(woodbury_inv, woodbury_vector)``, ``(M, M)`` and ``(M,)``: the predictive mean at
+        ``x`` is ``k(x, Z) @ woodbury_vector`` and the latent variance is
+        ``k(x, x) - k(x, Z) @ woodbury_inv @ k(Z, x)``, with
+        ``woodbury_inv = K_mm^-1 - (K_mm + K_mn K_nm / noise)^-1`` and
+        ``woodbury_vector = (K_mm + K_mn K_nm / noise)^-1 K_mn y / noise``
+        (GPy's ``posterior.woodbury_inv`` and ``woodbury_vector`` of the same model).
+    """
+    D = X.shape[1]
+    M = Z.shape[0]
+    s, ell, noise = float(h[0]), np.asarray(h[1 : 1 + D], float), float(h[1 + D])
+    Xs, Zs = X / ell, Z / ell
+    Kmm = s * np.exp(-0.5 * _sqdist(Zs, Zs))
+    Kmm[np.diag_indices(M)] += JITTER
+    Kmn = s * np.exp(-0.5 * _sqdist(Zs, Xs))
+    Lm = np.linalg.cholesky(Kmm)
+    V = solve_triangular(Lm, Kmn, lower=True)  # Lm^-1 K_mn
+    B = np.eye(M) + (V @ V.T) / noise
+    LB = np.linalg.cholesky(B)
+    Binv = cho_solve((LB, True), np.eye(M))
+    Linv = solve_triangular(Lm, np.eye(M), lower=True)
+    woodbury_inv = Linv.T @ (np.eye(M) - Binv) @ Linv
+    woodbury_inv = 0.5 * (woodbury_inv + woodbury_inv.T)
+    woodbury_vector = Linv.T @ (Binv @ (V @ y)) / noise
+    return woodbury_inv, woodbury_vector
 
 
 def _weighted_sqdist_sum(S: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
