@@ -12,7 +12,6 @@ stopped at any time and resumed; going seed by seed keeps the partial results ba
 from __future__ import annotations
 
 import argparse
-
 import time
 
 from mbmf.config import preset_settings
