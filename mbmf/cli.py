@@ -3,10 +3,12 @@
 ::
 
     mbmf run --task point-mass --method mbmf --F 10 --trials 30 [--jobs 2]
-    mbmf status
+    mbmf status [--preset fast]
     mbmf reproduce [--jobs N] [--scheduler tcp://host:8786] [--no-notebooks] [--no-sweep]
+    mbmf reproduce --preset fast --jobs 2      # the whole paper at the fast preset
 
-Every setting of :class:`mbmf.config.Config` has an option (defaults: ``Config``'s).
+Every setting of :class:`mbmf.config.Config` has an option (defaults: ``Config``'s, or those
+of ``--preset``, :data:`mbmf.config.PRESETS`; an option given explicitly wins).
 Invalid input is reported as ``mbmf: error: ...`` on stderr with exit status 2, before
 anything is computed or written.
 """
@@ -66,6 +68,18 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_preset(p: argparse.ArgumentParser, what: str) -> None:
+    from mbmf.config import PRESETS
+
+    p.add_argument(
+        "--preset",
+        default="paper",
+        metavar="NAME",
+        help=f"settings preset of {what}: {', '.join(PRESETS)} (default paper; "
+        "mbmf.config.PRESETS)",
+    )
+
+
 def _add_parallel(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--jobs", type=int, default=1, metavar="N", help="worker processes (joblib); -1: all"
@@ -116,13 +130,15 @@ def build_parser() -> argparse.ArgumentParser:
             *flags,
             dest=name,
             type=type(default),
-            default=default,
+            default=argparse.SUPPRESS,  # not given: the preset's value, else Config's
             help=f"{_first_doc_line(name)} (default {default})",
         )
+    _add_preset(run, "the trials")
     _add_parallel(run)
     _add_common(run)
 
     status = sub.add_parser("status", help="what is stored, what is missing of the paper set")
+    _add_preset(status, "the paper set shown")
     _add_common(status)
 
     rep = sub.add_parser(
@@ -134,6 +150,15 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="do not compute the paper set first: run the notebooks with their committed "
         "parameters (the trials they need that are missing are still computed)",
+    )
+    _add_preset(rep, "the paper set and the notebooks")
+    rep.add_argument(
+        "--out",
+        metavar="DIR",
+        default=None,
+        help="where the executed notebooks go (default: in place for the paper preset, "
+        "reproduce-<preset>/ for another; the figures keep the folder of figures/, named "
+        "after the settings that differ from the paper's)",
     )
     _add_parallel(rep)
     _add_common(rep)
@@ -188,7 +213,7 @@ def _client(args):
 
 
 def _run(args) -> int:
-    from mbmf.config import Config, ConfigError
+    from mbmf.config import Config, ConfigError, preset_settings
     from mbmf.experiments import run_sweep
 
     if args.trials < 1:
@@ -196,7 +221,9 @@ def _run(args) -> int:
     if args.seed_start < 0:
         raise ConfigError(f"seed must be at least 0; got {args.seed_start}")
     _check_parallel(args)
-    settings = {name: getattr(args, name) for name in _config_defaults() if name != "seed"}
+    settings = {**_config_defaults(), **preset_settings(args.preset)}
+    settings.update({n: getattr(args, n) for n in settings if hasattr(args, n)})
+    settings.pop("seed")
     configs = [
         Config(seed=s, **settings) for s in range(args.seed_start, args.seed_start + args.trials)
     ]
@@ -237,8 +264,11 @@ def _changed_settings(config) -> str:
 
 
 def _status(args) -> int:
+    from mbmf.config import preset_settings
     from mbmf.experiments import PAPER, compute_projection, paper_configs
 
+    settings = preset_settings(args.preset)
+    named = "paper set" if args.preset == "paper" else f"paper set at the {args.preset} preset"
     store = _store(args)
     stored = store.configs()
     print(f"results folder: {_display(store.root)} (mbmf {store.version})")
@@ -246,9 +276,9 @@ def _status(args) -> int:
     paper_keys = set()
     projected, unknown = 0.0, 0
     for task in PAPER:
-        configs = paper_configs(task)
+        configs = paper_configs(task, **settings)
         paper_keys |= {store.key(c) for c in configs}
-        print(f"\npaper set, {task} ({configs[0].iterations} iterations):")
+        print(f"\n{named}, {task} ({configs[0].iterations} iterations):")
         for row in compute_projection(store, configs).itertuples():
             want = row.stored + row.missing
             mark = "complete" if row.missing == 0 else f"missing {row.missing}"
@@ -263,7 +293,7 @@ def _status(args) -> int:
         cores = os.cpu_count() or 1
         hours = projected / 3600
         text = (
-            f"\ncompute of the missing paper trials, from the stored trials of the same "
+            f"\ncompute of the missing trials, from the stored trials of the same "
             f"configuration: about {hours:.1f} core-hours ({hours / cores:.1f} h on {cores} cores)"
         )
         if unknown:
@@ -311,9 +341,11 @@ def _optimal_policies(store) -> list[dict]:
 
 
 def _reproduce(args) -> int:
+    from mbmf.config import preset_settings
     from mbmf.experiments import PAPER, PAPER_TRIALS, optimal_policy, paper_configs, run_sweep
     from mbmf.paths import notebooks_dir
 
+    settings = preset_settings(args.preset)
     _check_parallel(args)
     if args.no_sweep and args.no_notebooks:
         raise _UsageError("--no-sweep and --no-notebooks together leave nothing to do")
@@ -323,10 +355,11 @@ def _reproduce(args) -> int:
     store.check_writable()
     if not args.no_sweep:
         client = _client(args)
-        configs = [c for task in PAPER for c in paper_configs(task)]
+        configs = [c for task in PAPER for c in paper_configs(task, **settings)]
         try:
             missing = store.missing(configs)
-            print(f"paper set: {len(configs) - len(missing)}/{len(configs)} trials stored")
+            named = "paper set" if args.preset == "paper" else f"paper set ({args.preset} preset)"
+            print(f"{named}: {len(configs) - len(missing)}/{len(configs)} trials stored")
             run_sweep(
                 configs, store, jobs=args.jobs, scheduler=client, progress=not args.no_progress
             )
@@ -345,10 +378,19 @@ def _reproduce(args) -> int:
     # After the sweep every notebook shows the paper's 30 trials per configuration; what a
     # notebook still has to compute runs on --jobs processes.
     wanted = {"jobs": args.jobs} if args.no_sweep else {"trials": PAPER_TRIALS, "jobs": args.jobs}
+    wanted["preset"] = args.preset
+    out = (
+        args.out
+        if args.out is not None
+        else (None if args.preset == "paper" else f"reproduce-{args.preset}")
+    )
+    if out is not None:
+        Path(out).mkdir(parents=True, exist_ok=True)
     failed = []
     for path in notebooks:
+        dest = path if out is None else Path(out) / path.name
         try:
-            _run_notebook(path, wanted, store.root, progress=not args.no_progress)
+            _run_notebook(path, wanted, store.root, progress=not args.no_progress, dest=dest)
         except Exception as err:  # noqa: BLE001  (report every failing notebook)
             print(f"mbmf: error: {path.name} failed: {type(err).__name__}: {err}", file=sys.stderr)
             failed.append(path.name)
@@ -360,8 +402,11 @@ def _reproduce(args) -> int:
     return 0
 
 
-def _run_notebook(path: Path, wanted: dict, results: Path, progress: bool) -> None:
-    """Execute a notebook with papermill in its folder and replace it when it succeeds.
+def _run_notebook(
+    path: Path, wanted: dict, results: Path, progress: bool, dest: Path | None = None
+) -> None:
+    """Execute a notebook with papermill in its folder and replace it (or write ``dest``)
+    when it succeeds.
 
     The parameters in ``wanted`` that the notebook declares are set in its ``parameters``
     cell (so the notebook keeps its cells, and reads as run); its kernel reads and writes
@@ -387,7 +432,7 @@ def _run_notebook(path: Path, wanted: dict, results: Path, progress: bool) -> No
         nb = nbformat.read(tmp, as_version=4)
         strip_run_metadata(nb)
         nbformat.write(nb, tmp)
-        os.replace(tmp, path)
+        os.replace(tmp, path if dest is None else dest)
     finally:
         if previous is None:
             os.environ.pop("MBMF_RESULTS", None)

@@ -21,7 +21,7 @@ from collections.abc import Sequence
 
 import pandas as pd
 
-from mbmf.config import LABEL_PATTERN, Config, ConfigError
+from mbmf.config import LABEL_PATTERN, PRESETS, Config, ConfigError, preset_settings
 from mbmf.experiments import PAPER, run_sweep, summary_table
 from mbmf.results import ResultStore, results_frame
 
@@ -124,7 +124,8 @@ def check(**params) -> dict:
     Run in a notebook executed by papermill, it first rejects a parameter papermill injected
     that the notebook's parameters cell does not define (:func:`unknown_injected`).
 
-    Known names: ``task`` (one of the paper's tasks), ``jobs`` (a positive integer or -1),
+    Known names: ``task`` (one of the paper's tasks), ``preset`` (a name of
+    :data:`mbmf.config.PRESETS`), ``jobs`` (a positive integer or -1),
     the integers of ``_INTEGERS`` (``trials``, ``iterations``, ``seed``, ``F``, ``K``,
     ``n_frames``, ``budget``, ...) and the lists ``Fs``, ``Ks`` and ``seeds`` of them.
     ``K`` (and every entry of ``Ks``) must also be below ``iterations`` when both are given.
@@ -141,7 +142,14 @@ def check(**params) -> dict:
         )
     out: dict = {}
     for name, value in params.items():
-        if name == "task":
+        if name == "preset":
+            if not isinstance(value, str) or value not in PRESETS:
+                raise ParameterError(
+                    f"parameter preset must be one of {', '.join(map(repr, PRESETS))}; "
+                    f"got {value!r}"
+                )
+            out[name] = value
+        elif name == "task":
             if not isinstance(value, str) or value not in PAPER:
                 raise ParameterError(
                     f"parameter task must be one of {', '.join(map(repr, PAPER))}; got {value!r}"
@@ -215,15 +223,23 @@ def results(
     jobs: int = 1,
     store: ResultStore | None = None,
     progress: bool = True,
+    preset: str = "paper",
     **settings,
 ) -> pd.DataFrame:
     """The stored results of ``labels`` (``trials`` seeds from ``seed``), computing and storing
     the missing trials first (:func:`mbmf.experiments.run_sweep`, with a progress bar).
 
+    The trials have the settings of ``preset`` (:data:`mbmf.config.PRESETS`), then
+    ``settings`` (other :class:`~mbmf.config.Config` fields) on top.
+
     Returns:
         A frame of :func:`mbmf.results.results_frame`: one row per trial and execution.
     """
     store = ResultStore() if store is None else store
+    try:
+        settings = {**preset_settings(preset), **settings}
+    except ConfigError as err:
+        raise ParameterError(str(err)) from err
     configs = configs_of(task, labels, trials=trials, seed=seed, iterations=iterations, **settings)
     return results_frame(run_sweep(configs, store, jobs=jobs, progress=progress))
 
@@ -252,16 +268,28 @@ def final_costs(frame: pd.DataFrame) -> pd.DataFrame:
 
 
 FIGURES: dict[str, dict] = {
-    "fig1": {"task": "point-mass", "iterations": 25, "F": 10, "K": 5, "seed": 0},
-    "fig2": {"iterations": 25, "F": 10, "seed": 0, "budget": 6000},
-    "fig3": {"task": "arm-push", "iterations": 20, "F": 1, "K": 15, "seed": 0},
-    "fig4": {"iterations": 20, "F": 1, "trial": 0, "n_frames": 6},
-    "fig5": {"task": "point-mass", "iterations": 25, "Ks": (5, 10, 15, 20), "seed": 0},
-    "fig6": {"task": "point-mass", "iterations": 25, "Fs": (1, 5, 10), "seed": 0},
-    "fig7": {"task": "arm-push", "iterations": 20, "Ks": (5, 10, 15), "seed": 0},
-    "fig8": {"task": "arm-push", "iterations": 20, "Fs": (1, 5, 10), "seed": 0},
-    "table1": {"task": "point-mass", "iterations": 25, "seed": 0},
-    "table2": {"task": "arm-push", "iterations": 20, "seed": 0},
+    "fig1": {"preset": "paper", "task": "point-mass", "iterations": 25, "F": 10, "K": 5, "seed": 0},
+    "fig2": {"preset": "paper", "iterations": 25, "F": 10, "seed": 0, "budget": 6000},
+    "fig3": {"preset": "paper", "task": "arm-push", "iterations": 20, "F": 1, "K": 15, "seed": 0},
+    "fig4": {"preset": "paper", "iterations": 20, "F": 1, "trial": 0, "n_frames": 6},
+    "fig5": {
+        "preset": "paper",
+        "task": "point-mass",
+        "iterations": 25,
+        "Ks": (5, 10, 15, 20),
+        "seed": 0,
+    },
+    "fig6": {
+        "preset": "paper",
+        "task": "point-mass",
+        "iterations": 25,
+        "Fs": (1, 5, 10),
+        "seed": 0,
+    },
+    "fig7": {"preset": "paper", "task": "arm-push", "iterations": 20, "Ks": (5, 10, 15), "seed": 0},
+    "fig8": {"preset": "paper", "task": "arm-push", "iterations": 20, "Fs": (1, 5, 10), "seed": 0},
+    "table1": {"preset": "paper", "task": "point-mass", "iterations": 25, "seed": 0},
+    "table2": {"preset": "paper", "task": "arm-push", "iterations": 20, "seed": 0},
 }
 """The paper's settings of each figure (besides the number of trials)."""
 

@@ -61,19 +61,20 @@ def _load(source: str) -> nbformat.NotebookNode:
 def _results_call(task: str, trials: str, seed: str = 'p["seed"]') -> str:
     return (
         f"frame = notebook.results(\n    {task}, labels, trials={trials}, "
-        f'iterations=p["iterations"], seed={seed}, jobs=p["jobs"]\n)'
+        f'iterations=p["iterations"], seed={seed},\n    preset=p["preset"], jobs=p["jobs"],\n)'
     )
 
 
 def curves(fig: str, title: str, about: str, labels: str, band: bool, trials: str, *extra) -> list:
-    params = {**_paper(fig, "task"), "trials": trials, **_paper(fig, "iterations", "seed", *extra)}
+    params = {**_paper(fig, "task"), "trials": trials}
+    params.update(_paper(fig, "iterations", "seed", *extra, "preset"))
     params["jobs"] = "1"
     check_args = ", ".join(f"{k}={k}" for k in params)
     band_arg = "" if band else ", band=False"
     return [
         new_markdown_cell(f"# {title}\n\n{about}"),
         _parameters(params),
-        new_code_cell(f"{IMPORTS}\n\np = notebook.check({check_args})\nlabels = {labels}"),
+        new_code_cell(f"{IMPORTS}\n\np = notebook.check(\n    {check_args}\n)\nlabels = {labels}"),
         _load(_results_call('p["task"]', 'p["trials"]')),
         new_code_cell("print(notebook.describe(frame))"),
         new_code_cell(
@@ -165,12 +166,16 @@ def notebooks(trials: int) -> dict[str, list]:
             + COMPUTED_NOTE.format(nb="notebooks/fig2.ipynb", example="-p F 5")
         ),
         _parameters(
-            {"panels": "4", **_paper("fig2", "iterations", "seed", "F", "budget"), "jobs": "1"}
+            {
+                "panels": "4",
+                **_paper("fig2", "iterations", "seed", "F", "budget", "preset"),
+                "jobs": "1",
+            }
         ),
         new_code_cell(
             f"{IMPORTS}\nfrom mbmf.experiments import optimal_policy\n\n"
             "p = notebook.check(\n    panels=panels, iterations=iterations, seed=seed, F=F, "
-            "budget=budget, jobs=jobs\n)\n"
+            "budget=budget,\n    preset=preset, jobs=jobs,\n)\n"
             'labels = ["MB", "MF", f"MBMF (F={p[\'F\']})"]'
         ),
         _load(
@@ -204,11 +209,13 @@ def notebooks(trials: int) -> dict[str, list]:
             "to be pushed to the goal (green).\n\n"
             + COMPUTED_NOTE.format(nb="notebooks/fig4.ipynb", example="-p trial 3")
         ),
-        _parameters({**_paper("fig4", "trial", "iterations", "F", "n_frames"), "jobs": "1"}),
+        _parameters(
+            {**_paper("fig4", "trial", "iterations", "F", "n_frames", "preset"), "jobs": "1"}
+        ),
         new_code_cell(
             f"{IMPORTS}\n\n"
-            "p = notebook.check(trial=trial, iterations=iterations, F=F, n_frames=n_frames, "
-            "jobs=jobs)\n"
+            "p = notebook.check(\n    trial=trial, iterations=iterations, F=F, n_frames=n_frames, "
+            "preset=preset, jobs=jobs\n)\n"
             'labels = [f"MBMF (F={p[\'F\']})", "MB"]'
         ),
         _load(_results_call('"arm-push"', "1", seed='p["trial"]')),
@@ -244,7 +251,7 @@ def notebooks(trials: int) -> dict[str, list]:
                 {
                     **_paper(f"table{number}", "task"),
                     "trials": t,
-                    **_paper(f"table{number}", "iterations", "seed"),
+                    **_paper(f"table{number}", "iterations", "seed", "preset"),
                     "jobs": "1",
                 }
             ),
@@ -252,8 +259,8 @@ def notebooks(trials: int) -> dict[str, list]:
                 f"{IMPORTS}\n"
                 "from mbmf.experiments import (\n"
                 "    PAPER,\n    PAPER_TRIALS,\n    model_bias,\n    paired_differences,\n)\n\n"
-                "p = notebook.check(task=task, trials=trials, iterations=iterations, seed=seed, "
-                "jobs=jobs)\n"
+                "p = notebook.check(\n    task=task, trials=trials, iterations=iterations, "
+                "seed=seed, preset=preset, jobs=jobs\n)\n"
                 'spec = PAPER[p["task"]]\n'
                 'labels = ["MF", "MB"]\n'
                 'labels += [f"MB+MF (K={k})" for k in spec.K if k < p["iterations"]]\n'
