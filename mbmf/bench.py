@@ -8,8 +8,12 @@ comparison alike:
   same model, same particles, same noise draws; their agreement and the speed-up;
 * the floating-point rate of the hot path against this machine's own GEMM rate (one BLAS
   thread, as the trials run);
+* the bound on that speed-up set by the hardware: the reference's time over the time the
+  hot path's GEMMs would take at this machine's own GEMM rate (both sides do the same
+  arithmetic, so a speed-up above the bound would need fewer operations, not faster ones);
 * the wall time of one MBMF and one MB iteration at the package's default (paper-scale)
-  settings, on both tasks, broken down into model fit, surface fit and acquisition;
+  settings and at the ``fast`` preset (:data:`mbmf.config.PRESETS`), on both tasks, broken
+  down into model fit, surface fit and acquisition;
 * how ``J_L``'s cost grows with the dynamics data set (100 to 3000 transitions) and the
   number of particles, with the fitted power law, for exact and sparse GPs, and the accuracy
   of the sparse model against the exact one.
@@ -30,7 +34,7 @@ import numpy as np
 from threadpoolctl import threadpool_info, threadpool_limits
 
 import mbmf
-from mbmf.config import Config
+from mbmf.config import Config, preset_settings
 from mbmf.loop import run_trial
 from mbmf.model_cost import ModelCost, draw_common_noise, reference_model_cost
 from mbmf.models import GPDynamics
@@ -77,8 +81,11 @@ def predictor_flops(model: GPDynamics, rows: int) -> float:
     return n_out * per_gp
 
 
-def bench_jl(task: Task, model: GPDynamics, n_particles: int, batch: int, n_ref: int) -> dict:
-    """Fast ``J_L`` against the GPy reference on the same model and noise."""
+def bench_jl(
+    task: Task, model: GPDynamics, n_particles: int, batch: int, n_ref: int, gemm: float
+) -> dict:
+    """Fast ``J_L`` against the GPy reference on the same model and noise; ``gemm`` is the
+    machine's GEMM rate (GFLOP/s), which bounds the speed-up at equal arithmetic."""
     noise = draw_common_noise(np.random.default_rng(1), task.horizon, n_particles, task.state_dim)
     thetas = task.sample_theta(np.random.default_rng(2), batch)
     fast = ModelCost(task, model, noise, cache=False)
@@ -98,14 +105,19 @@ def bench_jl(task: Task, model: GPDynamics, n_particles: int, batch: int, n_ref:
         "jl_speedup_vs_gpy": t_ref / t_fast,
         "max_rel_diff": float(np.max(np.abs(values[:n_ref] - ref) / np.abs(ref))),
         "hot_path_gflops": flops / t_fast / 1e9,
+        # The reference against the hot path's GEMMs alone at the GEMM rate.
+        "jl_speedup_bound": t_ref / (flops / (gemm * 1e9)),
     }
 
 
-def bench_iterations(task_name: str, iterations: int, seed: int = 0) -> dict:
-    """Per-iteration wall time of MBMF (F=1) and MB at the default settings."""
+def bench_iterations(task_name: str, iterations: int, seed: int = 0, preset: str = "paper") -> dict:
+    """Per-iteration wall time of MBMF (F=1) and MB at the settings of ``preset``."""
     out = {}
+    settings = preset_settings(preset)
     for method in ("mbmf", "mb"):
-        cfg = Config(task=task_name, method=method, F=1, iterations=iterations, seed=seed)
+        cfg = Config(
+            task=task_name, method=method, F=1, iterations=iterations, seed=seed, **settings
+        )
         res = run_trial(cfg)
         its = [r for r in res.records if r.iteration > 0]
         parts = {
@@ -330,30 +342,49 @@ def run_benchmark(quick: bool = False, log=print) -> dict:
             points = n if ind else min(n, 300 if quick else 1000)
             model = GPDynamics(max_points=points, restarts=0, max_iters=50, inducing=ind)
             model.fit(data, np.random.default_rng(0))
-            jl[kind] = bench_jl(
-                point, model, cfg.n_particles, 64 if quick else 256, n_ref=2 if quick else 5
-            )
-            r = jl[kind]
-            log(
-                f"J_L {kind} GP ({r['n_points']} points): {r['jl_fast_ms']:.2f} ms vs "
-                f"GPy reference {r['jl_reference_ms']:.1f} ms = {r['jl_speedup_vs_gpy']:.0f}x, "
-                f"max rel diff {r['max_rel_diff']:.1e}, {r['hot_path_gflops']:.1f} GFLOP/s"
-            )
+            runs = [(kind, cfg.n_particles)]
+            if ind:  # the fast preset's particles, same model
+                runs.append((f"{kind}, fast preset", preset_settings("fast")["n_particles"]))
+            for name, n_particles in runs:
+                jl[name] = bench_jl(
+                    point,
+                    model,
+                    n_particles,
+                    (64 if quick else 256) * cfg.n_particles // n_particles,
+                    n_ref=2 if quick else 5,
+                    gemm=result["gemm_gflops"],
+                )
+                r = jl[name]
+                log(
+                    f"J_L {name} GP ({r['n_points']} points, {n_particles} particles): "
+                    f"{r['jl_fast_ms']:.2f} ms vs GPy reference {r['jl_reference_ms']:.1f} ms "
+                    f"= {r['jl_speedup_vs_gpy']:.0f}x (bound at the GEMM rate "
+                    f"{r['jl_speedup_bound']:.0f}x), max rel diff {r['max_rel_diff']:.1e}, "
+                    f"{r['hot_path_gflops']:.1f} GFLOP/s"
+                )
         result["jl"] = jl
         default = "sparse" if cfg.gp_inducing else "exact"
         result["jl_speedup_vs_gpy"] = jl[default]["jl_speedup_vs_gpy"]
         result["hot_path_gflops"] = jl[default]["hot_path_gflops"]
+        result["jl_speedup_bound"] = jl[default]["jl_speedup_bound"]
         result["hot_path_fraction_of_gemm"] = result["hot_path_gflops"] / result["gemm_gflops"]
         its = {}
-        for task_name in ("point-mass", "arm-push"):
-            its[task_name] = bench_iterations(task_name, 1 if quick else 4)
-            log(
-                f"{task_name}: MBMF iteration {its[task_name]['mbmf']['total']:.2f} s, "
-                f"MB iteration {its[task_name]['mb']['total']:.2f} s"
-            )
+        for preset in ("paper", "fast"):
+            for task_name in ("point-mass", "arm-push"):
+                t = bench_iterations(task_name, 1 if quick else 4, preset=preset)
+                its.setdefault(preset, {})[task_name] = t
+                log(
+                    f"{task_name}, {preset} preset: MBMF iteration {t['mbmf']['total']:.2f} s, "
+                    f"MB iteration {t['mb']['total']:.2f} s"
+                )
         result["iterations"] = its
-        result["mbmf_iteration_s"] = {k: v["mbmf"]["total"] for k, v in its.items()}
-        result["mb_iteration_s"] = {k: v["mb"]["total"] for k, v in its.items()}
+        result["fast_preset"] = preset_settings("fast")
+        result["mbmf_iteration_s"] = {k: v["mbmf"]["total"] for k, v in its["paper"].items()}
+        result["mb_iteration_s"] = {k: v["mb"]["total"] for k, v in its["paper"].items()}
+        result["fast_preset_mbmf_iteration_s"] = {
+            k: v["mbmf"]["total"] for k, v in its["fast"].items()
+        }
+        result["fast_preset_mb_iteration_s"] = {k: v["mb"]["total"] for k, v in its["fast"].items()}
         sizes = [100, 300, 1000] if quick else [100, 300, 1000, 3000]
         particles = [5, 10, 20] if quick else [5, 10, 20, 40]
         result["scaling"] = bench_scaling(point, sizes, particles, cfg.gp_inducing or 100)
@@ -393,33 +424,39 @@ def to_markdown(r: dict) -> str:
         "## J_L against the straightforward GPy reference",
         "",
         "| dynamics model | points | particles | J_L fast (ms) | GPy reference (ms) "
-        "| speed-up | max rel. diff | hot path GFLOP/s | of GEMM |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| speed-up | bound at the GEMM rate | max rel. diff | hot path GFLOP/s | of GEMM |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for kind, j in r["jl"].items():
         lines.append(
             f"| {kind} | {j['n_points']} | {j['n_particles']} | {j['jl_fast_ms']:.2f} | "
             f"{j['jl_reference_ms']:.1f} | {j['jl_speedup_vs_gpy']:.0f}x | "
-            f"{j['max_rel_diff']:.1e} | {j['hot_path_gflops']:.1f} | "
-            f"{j['hot_path_gflops'] / r['gemm_gflops']:.0%} |"
+            f"{j['jl_speedup_bound']:.0f}x | {j['max_rel_diff']:.1e} | "
+            f"{j['hot_path_gflops']:.1f} | {j['hot_path_gflops'] / r['gemm_gflops']:.0%} |"
         )
+    fast = ", ".join(f"{k}={v}" for k, v in r["fast_preset"].items())
     lines += [
         "",
-        f"GEMM on this machine (fp64, one thread): {r['gemm_gflops']:.1f} GFLOP/s.",
+        f"GEMM on this machine (fp64, one thread): {r['gemm_gflops']:.1f} GFLOP/s. The bound "
+        "is the GPy reference's time over the time of the hot path's GEMMs at that rate: "
+        "the largest speed-up possible without doing less arithmetic.",
         "",
-        "## One iteration at the default settings",
+        "## One iteration at the default settings and at the fast preset",
         "",
-        "| task | method | total (s) | model fit | surface fit | acquisition / search "
+        f"The fast preset: {fast} (`mbmf.config.PRESETS`).",
+        "",
+        "| task | preset | method | total (s) | model fit | surface fit | acquisition / search "
         "| real system | J_L evaluated |",
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for task, its in r["iterations"].items():
-        for method, t in its.items():
-            lines.append(
-                f"| {task} | {method.upper()} | {t['total']:.2f} | {t['t_model']:.2f} | "
-                f"{t['t_surface']:.2f} | {t['t_acquisition']:.2f} | {t['t_rollout']:.3f} | "
-                f"{t['n_jl']:.0f} |"
-            )
+    for preset, tasks in r["iterations"].items():
+        for task, its in tasks.items():
+            for method, t in its.items():
+                lines.append(
+                    f"| {task} | {preset} | {method.upper()} | {t['total']:.2f} | "
+                    f"{t['t_model']:.2f} | {t['t_surface']:.2f} | {t['t_acquisition']:.2f} | "
+                    f"{t['t_rollout']:.3f} | {t['n_jl']:.0f} |"
+                )
     lines += [
         "",
         "## How J_L's cost grows",

@@ -377,6 +377,18 @@ def _reproduce(args) -> int:
         return 0
     # After the sweep every notebook shows the paper's 30 trials per configuration; what a
     # notebook still has to compute runs on --jobs processes.
+    if args.preset != "paper":
+        # Another preset reproduces the figures and tables that take a preset; the rest
+        # (the comparison of presets) belongs to the paper's settings.
+        import papermill
+
+        kept = [nb for nb in notebooks if "preset" in papermill.inspect_notebook(str(nb))]
+        skipped = sorted(nb.name for nb in notebooks if nb not in kept)
+        if skipped:
+            print(
+                f"not run at the {args.preset} preset (no preset parameter): {', '.join(skipped)}"
+            )
+        notebooks = kept
     wanted = {"jobs": args.jobs} if args.no_sweep else {"trials": PAPER_TRIALS, "jobs": args.jobs}
     wanted["preset"] = args.preset
     out = (

@@ -35,14 +35,15 @@ stored before a field existed keep their keys (they ran with its default)."""
 
 PRESETS: dict[str, dict[str, int | str]] = {
     "paper": {},
-    "fast": {"gp_fit": "numpy", "n_particles": 10, "direct_maxfun": 250},
+    "fast": {"gp_fit": "numpy", "n_particles": 8, "direct_maxfun": 200},
 }
 """Named sets of :class:`Config` settings, applied to every method alike.
 
 ``"paper"`` is the defaults (the committed paper results). ``"fast"`` fits the dynamics
-GPs in numpy, halves the particles of ``J_L`` (their Monte-Carlo error stays well below the
-model's bias, docs/performance.md) and halves the DIRECT budget: the whole paper in under an
-hour on two cores, compared with ``"paper"`` seed by seed in docs/performance.md."""
+GPs in numpy, uses 8 particles for ``J_L`` instead of 20 (their Monte-Carlo error stays
+well below the model's bias, docs/performance.md) and a DIRECT budget of 200 instead of
+500: the whole paper in under an hour on two cores, compared with ``"paper"`` seed by seed
+in ``notebooks/presets.ipynb``."""
 
 
 class ConfigError(ValueError):

@@ -43,6 +43,7 @@ __all__ = [
     "paper_configs",
     "prefix_config",
     "run_sweep",
+    "setting_differences",
     "summary_table",
 ]
 
@@ -624,6 +625,67 @@ def _paired_diffs(frame: pd.DataFrame, reference: str):
             head = {"task": task, "label": group["label"].iloc[0]}
             head.update(zip(settings, values, strict=True))
             yield head, (both["mine"] - both["ref"]).sort_index()
+
+
+def setting_differences(base: pd.DataFrame, other: pd.DataFrame) -> pd.DataFrame:
+    """Every configuration of ``other`` against the same method (task and label) run with
+    the settings of ``base``, seed by seed: what changing the settings (e.g. a preset of
+    :data:`mbmf.config.PRESETS`) does to the results.
+
+    Trials of one method with the same seed share their initial policies, so the per-seed
+    difference is free of the seed-to-seed spread, as in :func:`paired_differences`.
+
+    Args:
+        base, other: frames of :func:`mbmf.results.results_frame`, one configuration per
+            task and label in each.
+
+    Returns:
+        One row per task and label of ``other`` that ``base`` has too (paper's order):
+        ``task``, ``label``, ``n`` (seeds in both), ``base`` and ``other`` (mean final
+        best cost over those seeds), ``final`` and ``final_se`` (mean and standard error
+        of ``other - base`` per seed), ``curve`` and ``curve_se`` (the same for the best
+        cost averaged over the iterations both have).
+    """
+    columns = ["task", "label", "n", "base", "other", "final", "final_se", "curve", "curve_se"]
+    settings = [g for g in _GROUP if g != "task"]
+    per = {}
+    for name, frame in (("base", base), ("other", other)):
+        if frame.empty:
+            return pd.DataFrame(columns=columns)
+        best = frame.groupby(["key", "iteration"], sort=False).tail(1)
+        for (task, label), group in best.groupby(["task", "label"], sort=False):
+            if group["key"].nunique() != group["seed"].nunique():
+                raise ValueError(f"{label!r} has more than one configuration on {task} ({name})")
+            per.setdefault((task, label), {})[name] = group
+    rows = []
+    for (task, label), both in per.items():
+        if len(both) < 2:
+            continue
+        a, b = (both[k].set_index(["seed", "iteration"])["best_cost"] for k in ("base", "other"))
+        pair = pd.concat([a, b], axis=1, keys=["base", "other"], join="inner").sort_index()
+        if pair.empty:
+            continue
+        per_seed = pair.groupby(level="seed")
+        last, mean = per_seed.last(), per_seed.mean()
+        diff, curve = last["other"] - last["base"], mean["other"] - mean["base"]
+        head = both["other"].iloc[0]
+        rows.append(
+            {
+                "task": task,
+                "label": label,
+                **{k: head[k] for k in settings},
+                "n": len(diff),
+                "base": last["base"].mean(),
+                "other": last["other"].mean(),
+                "final": diff.mean(),
+                "final_se": _standard_error(diff),
+                "curve": curve.mean(),
+                "curve_se": _standard_error(curve),
+            }
+        )
+    if not rows:
+        return pd.DataFrame(columns=columns)
+    return _paper_order(pd.DataFrame(rows))[columns].reset_index(drop=True)
 
 
 def _standard_error(x: pd.Series) -> float:

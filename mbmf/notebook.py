@@ -124,7 +124,7 @@ def check(**params) -> dict:
     Run in a notebook executed by papermill, it first rejects a parameter papermill injected
     that the notebook's parameters cell does not define (:func:`unknown_injected`).
 
-    Known names: ``task`` (one of the paper's tasks), ``preset`` (a name of
+    Known names: ``task`` (one of the paper's tasks), ``preset`` and ``compare`` (names of
     :data:`mbmf.config.PRESETS`), ``jobs`` (a positive integer or -1),
     the integers of ``_INTEGERS`` (``trials``, ``iterations``, ``seed``, ``F``, ``K``,
     ``n_frames``, ``budget``, ...) and the lists ``Fs``, ``Ks`` and ``seeds`` of them.
@@ -142,10 +142,10 @@ def check(**params) -> dict:
         )
     out: dict = {}
     for name, value in params.items():
-        if name == "preset":
+        if name in ("preset", "compare"):
             if not isinstance(value, str) or value not in PRESETS:
                 raise ParameterError(
-                    f"parameter preset must be one of {', '.join(map(repr, PRESETS))}; "
+                    f"parameter {name} must be one of {', '.join(map(repr, PRESETS))}; "
                     f"got {value!r}"
                 )
             out[name] = value
@@ -290,6 +290,7 @@ FIGURES: dict[str, dict] = {
     "fig8": {"preset": "paper", "task": "arm-push", "iterations": 20, "Fs": (1, 5, 10), "seed": 0},
     "table1": {"preset": "paper", "task": "point-mass", "iterations": 25, "seed": 0},
     "table2": {"preset": "paper", "task": "arm-push", "iterations": 20, "seed": 0},
+    "presets": {"compare": "fast", "seed": 0},
 }
 """The paper's settings of each figure (besides the number of trials)."""
 

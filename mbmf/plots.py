@@ -75,6 +75,7 @@ __all__ = [
     "results_table",
     "save",
     "style",
+    "setting_figure",
     "sweep_labels",
     "trajectories_figure",
 ]
@@ -809,6 +810,43 @@ def paired_figure(frame: pd.DataFrame, task: str, *, reference: str = "MB") -> F
     axes[0].set_ylabel(f"best cost so far minus {reference}'s")
     counts = f"{n.min()} to {n.max()}" if n.nunique() > 1 else f"{n.iloc[0]}"
     fig.suptitle(f"{task}: against {reference} on the same seeds ({counts} seeds; mean ± SE)")
+    return fig
+
+
+def setting_figure(diffs: pd.DataFrame, *, base: str, other: str) -> Figure:
+    """:func:`mbmf.experiments.setting_differences` as a picture: per task (one panel
+    each) and configuration, the mean per-seed difference ``other - base`` of the final
+    best cost (dot) +- its standard error (bar), and of the curve average (open dot).
+
+    Args:
+        diffs: the frame of :func:`~mbmf.experiments.setting_differences`.
+        base, other: names of the two settings, for the labels (e.g. ``"paper"``, ``"fast"``).
+    """
+    if diffs.empty:
+        raise ValueError("no configuration has trials with both settings")
+    tasks = list(dict.fromkeys(diffs["task"]))
+    fig = Figure(figsize=(4.4 * len(tasks) + 0.4, 3.8), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(tasks), sharex=True))
+    for ax, task in zip(axes, tasks, strict=True):
+        d = diffs[diffs["task"] == task].reset_index(drop=True)
+        y = np.arange(len(d))[::-1]
+        colors = [style(list(d["label"]))[lab]["color"] for lab in d["label"]]
+        ax.axvline(0.0, color="k", lw=1, alpha=0.6)
+        for yi, row, color in zip(y, d.itertuples(), colors, strict=True):
+            ax.errorbar(row.final, yi + 0.12, xerr=np.nan_to_num(row.final_se), fmt="o",
+                        color=color, capsize=3, ms=5)  # fmt: skip
+            ax.errorbar(row.curve, yi - 0.12, xerr=np.nan_to_num(row.curve_se), fmt="o",
+                        mfc="white", color=color, capsize=3, ms=5)  # fmt: skip
+        ax.set_yticks(y, d["label"])
+        n = d["n"].astype(int)
+        counts = f"{n.min()} to {n.max()}" if n.nunique() > 1 else f"{n.iloc[0]}"
+        ax.set_title(f"{task} ({counts} seeds)")
+        ax.set_xlabel(f"{other} minus {base} (mean ± SE over seeds)")
+        ax.grid(axis="x", alpha=0.3)
+    axes[0].plot([], [], "o", color="0.3", label="final best cost")
+    axes[0].plot([], [], "o", color="0.3", mfc="white", label="best cost averaged over iterations")
+    axes[0].legend(frameon=False, fontsize="small", loc="lower left")
+    fig.suptitle(f"The same trials with the {other} settings against the {base} settings")
     return fig
 
 

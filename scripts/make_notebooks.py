@@ -317,6 +317,85 @@ def notebooks(trials: int) -> dict[str, list]:
                 "fig"
             ),
         ]
+    nbs["presets"] = [
+        new_markdown_cell(
+            "# The fast preset against the paper's settings\n\n"
+            "Every configuration of Tables 1 and 2, run with the package's default "
+            "(paper-scale) settings and with the settings of the preset `compare` "
+            "(`mbmf.config.PRESETS`) on the same seeds. The fast preset fits the dynamics "
+            "GPs in numpy instead of GPy's optimiser (the same bound and limits), uses 8 "
+            "particles for `J_L` instead of 20 and a DIRECT budget of 200 instead of 500, for "
+            "every method alike; it reproduces the whole paper in under an hour on two cores "
+            "(docs/performance.md). Trials of one method with the same seed share their "
+            "initial policies, so the per-seed difference shows what the settings change "
+            "beyond the seed-to-seed spread.\n\n"
+            + COMPUTED_NOTE.format(nb="notebooks/presets.ipynb", example="-p trials 5")
+        ),
+        _parameters({"trials": t, **_paper("presets", "seed", "compare"), "jobs": "1"}),
+        new_code_cell(
+            f"{IMPORTS}\n"
+            "import pandas as pd\n\n"
+            "from mbmf.config import PRESETS\n"
+            "from mbmf.experiments import PAPER, setting_differences\n\n"
+            "p = notebook.check(trials=trials, seed=seed, compare=compare, jobs=jobs)\n"
+            "labels = {\n"
+            '    task: ["MF", "MB", *[f"MB+MF (K={k})" for k in spec.K], '
+            '*[f"MBMF (F={f})" for f in spec.F]]\n'
+            "    for task, spec in PAPER.items()\n"
+            "}\n"
+            "print(f\"{p['compare']} preset: {PRESETS[p['compare']]}\")"
+        ),
+        _load(
+            "frames = {\n"
+            "    name: pd.concat(\n"
+            "        [\n"
+            "            notebook.results(\n"
+            '                task, labels[task], trials=p["trials"], '
+            "iterations=PAPER[task].iterations,\n"
+            '                seed=p["seed"], preset=name, jobs=p["jobs"],\n'
+            "            )\n"
+            "            for task in PAPER\n"
+            "        ],\n"
+            "        ignore_index=True,\n"
+            "    )\n"
+            '    for name in dict.fromkeys(["paper", p["compare"]])\n'
+            "}"
+        ),
+        new_code_cell(
+            "for name, frame in frames.items():\n"
+            "    for task in PAPER:\n"
+            "        print(f\"{name}: {notebook.describe(frame[frame['task'] == task])}\")"
+        ),
+        new_markdown_cell(
+            "Per configuration (`mbmf.experiments.setting_differences`): `base` and `other` "
+            "are the mean final best cost with the paper's settings and with the preset, "
+            "`final` the mean over seeds of the per-seed difference (preset minus paper) and "
+            "`final_se` its standard error, `curve` and `curve_se` the same for the best cost "
+            "averaged over the iterations. Negative: the preset did better."
+        ),
+        new_code_cell(
+            'diffs = setting_differences(frames["paper"], frames[p["compare"]])\n'
+            'diffs.set_index(["task", "label"]).round(2)'
+        ),
+        new_code_cell(
+            'fig = plots.setting_figure(diffs, base="paper", other=p["compare"])\n'
+            'plots.save(fig, notebook.figure_name("presets", p))\n'
+            "fig"
+        ),
+        new_markdown_cell(
+            "The tables with the preset's settings, and the paper's claims checked on them "
+            "(as in the table notebooks):"
+        ),
+        new_code_cell(
+            "for task in PAPER:\n"
+            '    table = plots.results_table(frames[p["compare"]], task)\n'
+            '    print(f"{task}:")\n'
+            '    print(table[["label", "ours", "n", "paper"]].to_string(index=False))\n'
+            '    for claim in plots.claims(frames[p["compare"]], task):\n'
+            '        verdict = "holds" if claim.holds else "does NOT hold"\n'
+            '        print(f"  {claim.claim}: {verdict} ({claim.evidence})")'
+        ),
+    ]
     return nbs
 
 

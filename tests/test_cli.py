@@ -65,6 +65,8 @@ def free_port() -> int:
         (["--method", "pilco"], "method must be one of"),
         (["--particles", "0"], "n_particles must be at least 1"),
         (["--jobs", "0"], "--jobs must be"),
+        (["--preset", "turbo"], "preset must be one of paper, fast; got 'turbo'"),
+        (["--gp-fit", "torch"], "gp_fit must be 'gpy' or 'numpy'; got 'torch'"),
     ],
 )
 def test_bad_input_is_refused(args, message, tmp_path, capsys):
@@ -135,6 +137,19 @@ def test_run_then_status(tmp_path, capsys):
     assert "1 stored trial(s) of other package versions are ignored (0.0.1: 1)" in out
 
 
+def test_run_with_a_preset_takes_explicit_options_over_it(tmp_path, capsys):
+    results = tmp_path / "results"
+    assert main(run(["--method", "mf", "--trials", "1", "--preset", "fast"], results)) == 0
+    (cfg,) = ResultStore(results).configs()
+    # gp_fit from the preset; the particles and DIRECT budget given explicitly (TINY_ARGS).
+    assert (cfg.gp_fit, cfg.n_particles, cfg.direct_maxfun) == ("numpy", 4, 40)
+    capsys.readouterr()
+    assert main(["status", "--preset", "fast", "--results", str(results)]) == 0
+    out = capsys.readouterr().out
+    assert "paper set at the fast preset, point-mass (25 iterations):" in out
+    assert "gp_fit=numpy" in out  # the tiny trial is not of the fast paper set
+
+
 def test_status_counts_paper_trials(tmp_path, capsys, monkeypatch):
     store = ResultStore(tmp_path)
     cfg = experiments.paper_configs("point-mass", trials=1)[0]  # MF seed 0
@@ -170,7 +185,9 @@ def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypat
     monkeypatch.setattr(
         experiments,
         "paper_configs",
-        lambda task, trials=1: real_configs(task, 1, surface_restarts=0, **tiny),
+        lambda task, trials=1, **preset: real_configs(
+            task, 1, surface_restarts=0, **{**preset, **tiny}
+        ),
     )
     monkeypatch.setattr(
         experiments,
@@ -230,6 +247,22 @@ def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypat
     ):
         assert main([*args, *bad]) == 2
         assert message in capsys.readouterr().err
+
+    # Another preset: its paper set is computed, and the notebook runs with the preset into
+    # --out, leaving the committed notebook as it was.
+    nb.cells[0].source = "trials = 1\npreset = 'paper'"
+    nb.cells[1].source = "print(6 * 7, trials, preset)"
+    nbformat.write(nb, notebooks / "demo.ipynb")
+    out_dir = tmp_path / "out"
+    assert main([*args, "--preset", "fast", "--out", str(out_dir)]) == 0
+    out = capsys.readouterr().out
+    assert "paper set (fast preset): 0/4 trials stored" in out
+    assert {c.gp_fit for c in ResultStore(results).configs()} == {"gpy", "numpy"}
+    executed = nbformat.read(out_dir / "demo.ipynb", as_version=4)
+    assert executed.cells[0].source == "trials = 30\npreset = 'fast'"
+    assert executed.cells[1].outputs[0]["text"].strip() == "42 30 fast"
+    assert nbformat.read(notebooks / "demo.ipynb", as_version=4) == nb
+    (notebooks / "demo.ipynb").unlink()
 
     # A failing notebook is reported (exit status 1) after the others have run.
     nb.cells = [nbformat.v4.new_code_cell("raise ValueError('boom')")]

@@ -29,6 +29,7 @@ from mbmf.experiments import (
     paired_differences,
     paper_configs,
     run_sweep,
+    setting_differences,
     summary_table,
 )
 from mbmf.loop import run_trial
@@ -388,6 +389,40 @@ def test_paired_differences_standard_error():
         row.n == 2 and row.final == pytest.approx(d.mean()) and row.curve == pytest.approx(d.mean())
     )
     assert row.final_se == pytest.approx(d.std(ddof=1) / np.sqrt(2))
+
+
+def test_setting_differences_pair_each_method_with_itself_by_seed():
+    """Two settings of the same methods: per-seed differences, mean and standard error."""
+    import pandas as pd
+
+    def frame(costs: dict, particles: int) -> pd.DataFrame:
+        rows = []
+        for (label, method, seed), cost in costs.items():
+            c = tiny(method, seed).replace(n_particles=particles)
+            for it in range(3):
+                rows.append(
+                    {"key": f"{label}{seed}{particles}", "label": label, "iteration": it,
+                     "best_cost": cost + 2 - it, **c.to_dict()}
+                )  # fmt: skip
+        return pd.DataFrame(rows)
+
+    base = frame({("MB", "mb", 0): 3.0, ("MB", "mb", 1): 5.0, ("MF", "mf", 0): 7.0}, 4)
+    other = frame({("MB", "mb", 0): 1.0, ("MB", "mb", 1): 4.0, ("MB", "mb", 2): 9.0}, 2)
+    table = setting_differences(base, other)
+    (row,) = table.itertuples()  # MF is not in other; seed 2 is not in base
+    d = np.array([1.0 - 3.0, 4.0 - 5.0])
+    assert (row.label, row.n, row.base, row.other) == ("MB", 2, 4.0, 2.5)
+    assert row.final == pytest.approx(d.mean()) and row.curve == pytest.approx(d.mean())
+    assert row.final_se == pytest.approx(d.std(ddof=1) / np.sqrt(2))
+    assert setting_differences(base, other.iloc[:0]).empty
+    with pytest.raises(ValueError, match="more than one configuration"):
+        setting_differences(pd.concat([base, frame({("MB", "mb", 0): 1.0}, 9)]), other)
+    from mbmf.plots import setting_figure
+
+    fig = setting_figure(table, base="four", other="two")
+    assert [t.get_text() for t in fig.axes[0].get_yticklabels()] == ["MB"]
+    with pytest.raises(ValueError, match="no configuration"):
+        setting_figure(table.iloc[:0], base="a", other="b")
 
 
 def test_optimal_policy_is_stored_and_reloaded(tmp_path, monkeypatch):

@@ -13,10 +13,23 @@ from mbmf.models.gp import farthest_point_subset
 from mbmf.types import Transitions
 
 
-@pytest.fixture(scope="module", params=[None, 40], ids=["exact", "sparse"])
+@pytest.fixture(
+    scope="module",
+    params=[(None, "gpy"), (40, "gpy"), (40, "numpy")],
+    ids=["exact", "sparse", "sparse-numpy-fit"],
+)
 def fitted(request) -> GPDynamics:
-    model = GPDynamics(max_points=150, restarts=1, inducing=request.param)
-    model.fit(toy_transitions(np.random.default_rng(0), 200), np.random.default_rng(1))
+    """Fitted models; the numpy fit's predictor (computed without GPy) is compared with the
+    GPy models built from its hyperparameters (``models``, ``predict_gpy``)."""
+    inducing, backend = request.param
+    model = GPDynamics(max_points=150, restarts=1, inducing=inducing, fit_backend=backend)
+    data = toy_transitions(np.random.default_rng(0), 200)
+    if backend == "numpy":
+        # With noise-free data both fits end at the noise floor (1e-6), where the sparse
+        # posterior is determined only up to round-off amplified by ~1e12 and GPy's and
+        # numpy's evaluations differ at 1e-4; a little noise keeps the comparison well posed.
+        data = _noisy(data, np.random.default_rng(9), 1e-3)
+    model.fit(data, np.random.default_rng(1))
     return model
 
 
@@ -31,7 +44,10 @@ def test_fast_prediction_equals_gpy(fitted):
     A = rng.uniform(-1, 1, size=(500, 2))
     mean, var = fitted.predict(S, A)
     mean_ref, var_ref = fitted.predict_gpy(S, A)
-    np.testing.assert_allclose(mean, mean_ref, rtol=1e-6, atol=1e-12)
+    # The numpy fit's posterior is computed apart from GPy's (vfe_posterior): at the fitted
+    # (small) noise the two agree to 1e-5 of the size of the state changes.
+    atol = 1e-5 * float(fitted.y_std.min()) if fitted.fit_backend == "numpy" else 1e-12
+    np.testing.assert_allclose(mean, mean_ref, rtol=1e-6, atol=atol)
     # The predictive variance is k(z,z) - k A k^T + noise: a difference of two numbers of
     # the size of the prior variance. GPy and the fast path evaluate it with different
     # summation orders (and, for the exact GP, the stable form |L^-1 k|^2), so near the data

@@ -17,7 +17,7 @@ import papermill
 import pytest
 
 from mbmf import notebook
-from mbmf.config import Config
+from mbmf.config import PRESETS, Config
 from mbmf.paths import ROOT, notebooks_dir
 from mbmf.results import ResultStore
 
@@ -59,6 +59,8 @@ def test_check_accepts_and_normalises():
         ({"K": 25, "iterations": 25}, "parameter K (MB+MF's switch point) must be below"),
         ({"Ks": [5, 30], "iterations": 25}, "parameter Ks[1] (MB+MF's switch point) must be below"),
         ({"colour": 1}, "unknown parameter 'colour'"),
+        ({"preset": "turbo"}, "parameter preset must be one of 'paper', 'fast'; got 'turbo'"),
+        ({"preset": 1}, "parameter preset must be one of"),
     ],
 )
 def test_check_rejects_bad_parameters(params, message):
@@ -96,6 +98,8 @@ def test_figure_name():
     assert notebook.figure_name("fig3", paper) == "fig3"
     assert notebook.figure_name("fig3", {"task": "arm-push", "F": 10, "K": 15}) == "fig3-F10"
     assert notebook.figure_name("fig6", {"Fs": (2, 8), "seed": 0}) == "fig6-Fs2_8"
+    assert notebook.figure_name("table1", {"preset": "fast", "seed": 0}) == "table1-presetfast"
+    assert notebook.check(preset="fast") == {"preset": "fast"}
 
 
 # ------------------------------------------------------------------ results
@@ -139,6 +143,13 @@ def test_results_computes_missing_and_then_loads(tmp_path):
     assert len(store.configs()) == 2
     again = notebook.results("point-mass", ["MF"], **kw)
     pd.testing.assert_frame_equal(frame, again)
+    # A preset's settings, with explicit settings on top, are other trials.
+    fast = notebook.results("point-mass", ["MF"], preset="fast", direct_maxfun=30, **kw)
+    assert set(fast["gp_fit"]) == {"numpy"} and set(fast["direct_maxfun"]) == {30}
+    assert set(fast["n_particles"]) == {PRESETS["fast"]["n_particles"]}
+    assert len(store.configs()) == 4
+    with pytest.raises(notebook.ParameterError, match="preset must be one of"):
+        notebook.results("point-mass", ["MF"], preset="turbo", **kw)
 
 
 # ------------------------------------------------------------------ the notebooks

@@ -42,6 +42,24 @@ def test_bound_equals_gpys_log_likelihood_and_gradient_equals_finite_differences
     np.testing.assert_allclose(grad, numeric, rtol=1e-5, atol=1e-6 * np.abs(grad).max())
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_numpy_posterior_equals_gpys(seed):
+    """GPPredictor.from_vfe (the posterior in numpy) against from_gpy of the same model."""
+    from mbmf.models.gp import GPPredictor
+
+    X, y, Z, gp, rng = _data(seed)
+    D = X.shape[1]
+    h = np.array([rng.uniform(0.3, 3.0), *rng.uniform(0.3, 5.0, D), rng.uniform(1e-3, 0.3)])
+    G._set_hyp(gp, h)
+    ours = GPPredictor.from_vfe([h], X, y[:, None], Z)
+    ref = GPPredictor.from_gpy([gp])
+    np.testing.assert_allclose(ours.W, ref.W, rtol=1e-8, atol=1e-10 * np.abs(ref.W).max())
+    np.testing.assert_array_equal(ours.X, ref.X)
+    Xq = rng.normal(size=(200, D)) * 2.0
+    for got, want in zip(ours.predict(Xq), ref.predict(Xq), strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-8, atol=1e-12)
+
+
 def test_fit_reaches_gpys_optimum_within_the_bounds():
     X, y, Z, gp, _ = _data(3)
     D = X.shape[1]
@@ -77,3 +95,29 @@ def test_dynamics_with_the_numpy_fit_matches_the_gpy_fit():
     assert np.isfinite(ours.fit(more, np.random.default_rng(1)).log_likelihood)
     with pytest.raises(ValueError, match="fit_backend must be"):
         GPDynamics(fit_backend="torch")
+
+
+def test_numpy_fit_builds_no_gpy_model_until_asked_and_falls_back_on_failure(monkeypatch, caplog):
+    rng = np.random.default_rng(5)
+    S = rng.normal(size=(300, 2))
+    A = rng.uniform(-1, 1, size=(300, 1))
+    S1 = S + 0.1 * np.sin(S) + 0.05 * A
+    data = Transitions(S, A, S1)
+    model = GPDynamics(max_points=300, inducing=30, restarts=1, fit_backend="numpy")
+    first = model.fit(data, np.random.default_rng(0))
+    assert model._models == [] and len(model._params) == 2
+    # The bound reported is the bound of the hyperparameters kept, GPy's log-likelihood.
+    total = sum(float(np.ravel(gp.log_likelihood())[0]) for gp in model.models)
+    assert first.log_likelihood == pytest.approx(total, rel=1e-6)
+    before = [p.copy() for p in model._params]
+
+    def fail(*args, **kwargs):
+        raise np.linalg.LinAlgError("not positive definite")
+
+    monkeypatch.setattr("mbmf.models.vfe.fit_vfe", fail)
+    with caplog.at_level("WARNING", logger="mbmf.models.gp"):
+        info = model.fit(data, np.random.default_rng(1))
+    assert info.fell_back and "keeping the previous hyperparameters" in caplog.text
+    for kept, old in zip(model._params, before, strict=True):
+        np.testing.assert_array_equal(kept, old)
+    assert np.all(np.isfinite(model.predict(S[:5], A[:5])[1]))

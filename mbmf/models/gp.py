@@ -460,7 +460,7 @@ def _optimise_numpy(
     """:func:`_optimise_with_restarts` for ``backend="numpy"`` on arrays: the same starts
     (the same draws from ``rng``), each maximised by :func:`mbmf.models.vfe.fit_vfe`;
     returns the best ``(h, bound)`` (``(None, -inf)`` if every start failed)."""
-    from mbmf.models.vfe import fit_vfe
+    from mbmf.models.vfe import fit_vfe, vfe_bound
 
     D = X.shape[1]
     bounds = [_VARIANCE_BOUNDS, *[_LENGTHSCALE_BOUNDS] * D, _NOISE_BOUNDS]
@@ -475,7 +475,12 @@ def _optimise_numpy(
             log.debug("GP restart failed: %s", err)
             continue
         if np.isfinite(ll) and ll > best_ll:
-            best, best_ll = _clip_to_bounds(h, D), ll
+            best, best_ll = h, ll
+    if best is not None:
+        kept = _clip_to_bounds(best, D)  # strictly inside, for the next warm start
+        if not np.array_equal(kept, best):
+            best_ll = vfe_bound(np.log(kept), X, y, Z)[0]  # the bound of what is kept
+        best = kept
     return best, best_ll
 
 
