@@ -1,7 +1,8 @@
 # mbmf: one command to set up and reproduce the paper, one to set up and run the tests.
 #   make reproduce   # set up (system libs, .venv from environment.lock), then every figure and table
 #   make test        # set up, then the test suite (the command CI runs)
-# Other targets: make setup, make lint, make bench, make lock (regenerate environment.lock).
+# Other targets: make reproduce-fast (every figure and table at the fast preset, under an hour
+# on two cores without stored results), make setup, make lint, make bench, make lock.
 
 PYTHON ?= python3.11
 JOBS   ?= 2
@@ -9,7 +10,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup system-deps test reproduce lint lock bench clean
+.PHONY: setup system-deps test reproduce reproduce-fast lint lock bench clean
 
 setup: system-deps $(STAMP)
 
@@ -31,6 +32,9 @@ reproduce: setup
 	$(PY) -m mbmf.reproduce
 	$(PY) -m mbmf.bench --from-json docs/bench.json
 	$(PY) -m mbmf reproduce --jobs $(JOBS)
+
+reproduce-fast: setup
+	$(PY) -m mbmf reproduce --preset fast --jobs $(JOBS)
 
 lint: setup
 	$(VENV)/bin/ruff check mbmf tests scripts

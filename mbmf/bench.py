@@ -8,6 +8,8 @@ comparison alike:
   same model, same particles, same noise draws; their agreement and the speed-up;
 * the floating-point rate of the hot path against this machine's own GEMM rate (one BLAS
   thread, as the trials run);
+* the rate of the hot path's main GEMM alone at its own (thin) shape, which is what this
+  BLAS reaches on those matrices;
 * the bound on that speed-up set by the hardware: the reference's time over the time the
   hot path's GEMMs would take at this machine's own GEMM rate (both sides do the same
   arithmetic, so a speed-up above the bound would need fewer operations, not faster ones);
@@ -107,7 +109,19 @@ def bench_jl(
         "hot_path_gflops": flops / t_fast / 1e9,
         # The reference against the hot path's GEMMs alone at the GEMM rate.
         "jl_speedup_bound": t_ref / (flops / (gemm * 1e9)),
+        # The rate of the hot path's main GEMM alone, at its own shape.
+        "shape_gemm_gflops": shape_gemm_gflops(model, min(rows, fast.max_rows)),
     }
+
+
+def shape_gemm_gflops(model: GPDynamics, rows: int) -> float:
+    """Rate (GFLOP/s) of the hot path's main GEMM alone, ``(rows x N) @ (N x N + 1)`` with
+    ``N`` the GP's training (or inducing) points, on random data of that shape: what this
+    BLAS reaches on the hot path's shapes, against the square GEMM of :func:`gemm_gflops`."""
+    N = model.predictor.X.shape[1]
+    rng = np.random.default_rng(0)
+    a, b = rng.random((rows, N)), rng.random((N, N + 1))
+    return 2.0 * rows * N * (N + 1) / _timeit(lambda: a @ b, min_time=0.3, max_reps=200) / 1e9
 
 
 def bench_iterations(task_name: str, iterations: int, seed: int = 0, preset: str = "paper") -> dict:
@@ -360,7 +374,8 @@ def run_benchmark(quick: bool = False, log=print) -> dict:
                     f"{r['jl_fast_ms']:.2f} ms vs GPy reference {r['jl_reference_ms']:.1f} ms "
                     f"= {r['jl_speedup_vs_gpy']:.0f}x (bound at the GEMM rate "
                     f"{r['jl_speedup_bound']:.0f}x), max rel diff {r['max_rel_diff']:.1e}, "
-                    f"{r['hot_path_gflops']:.1f} GFLOP/s"
+                    f"{r['hot_path_gflops']:.1f} GFLOP/s (its GEMM alone at its shape "
+                    f"{r['shape_gemm_gflops']:.1f})"
                 )
         result["jl"] = jl
         default = "sparse" if cfg.gp_inducing else "exact"
@@ -424,15 +439,18 @@ def to_markdown(r: dict) -> str:
         "## J_L against the straightforward GPy reference",
         "",
         "| dynamics model | points | particles | J_L fast (ms) | GPy reference (ms) "
-        "| speed-up | bound at the GEMM rate | max rel. diff | hot path GFLOP/s | of GEMM |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| speed-up | bound at the GEMM rate | max rel. diff | hot path GFLOP/s | of GEMM "
+        "| its GEMM alone at its shape (GFLOP/s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for kind, j in r["jl"].items():
+        shape = j.get("shape_gemm_gflops")
         lines.append(
             f"| {kind} | {j['n_points']} | {j['n_particles']} | {j['jl_fast_ms']:.2f} | "
             f"{j['jl_reference_ms']:.1f} | {j['jl_speedup_vs_gpy']:.0f}x | "
             f"{j['jl_speedup_bound']:.0f}x | {j['max_rel_diff']:.1e} | "
-            f"{j['hot_path_gflops']:.1f} | {j['hot_path_gflops'] / r['gemm_gflops']:.0%} |"
+            f"{j['hot_path_gflops']:.1f} | {j['hot_path_gflops'] / r['gemm_gflops']:.0%} | "
+            + (f"{shape:.1f} ({shape / r['gemm_gflops']:.0%}) |" if shape else "- |")
         )
     fast = ", ".join(f"{k}={v}" for k, v in r["fast_preset"].items())
     lines += [

@@ -299,6 +299,17 @@ def _status(args) -> int:
         if unknown:
             text += f"; {unknown} more trial(s) of configurations with none stored are not included"
         print(text)
+    from mbmf.config import PRESETS
+
+    for name in PRESETS:
+        if name == args.preset:
+            continue
+        keys = {store.key(c) for task in PAPER for c in paper_configs(task, **PRESETS[name])}
+        have = sum(store.key(c) in keys for c in stored)
+        if have:
+            label = "paper set" if name == "paper" else f"paper set at the {name} preset"
+            print(f"\n{label}: {have}/{len(keys)} trials stored (mbmf status --preset {name})")
+        paper_keys |= keys
     others: dict[tuple, int] = {}
     for c in stored:
         if store.key(c) not in paper_keys:

@@ -148,6 +148,18 @@ def test_run_with_a_preset_takes_explicit_options_over_it(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "paper set at the fast preset, point-mass (25 iterations):" in out
     assert "gp_fit=numpy" in out  # the tiny trial is not of the fast paper set
+    # A trial of the fast paper set is counted there, not listed among the others.
+    from mbmf.config import PRESETS
+    from mbmf.experiments import paper_configs
+
+    store = ResultStore(results)
+    trial = store.load(cfg)
+    trial.config = paper_configs("arm-push", trials=1, **PRESETS["fast"])[0]
+    store.save(trial)
+    assert main(["status", "--results", str(results)]) == 0
+    out = capsys.readouterr().out
+    assert "paper set at the fast preset: 1/510 trials stored (mbmf status --preset fast)" in out
+    assert "arm-push MF" not in out
 
 
 def test_status_counts_paper_trials(tmp_path, capsys, monkeypatch):
@@ -253,10 +265,16 @@ def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypat
     nb.cells[0].source = "trials = 1\npreset = 'paper'"
     nb.cells[1].source = "print(6 * 7, trials, preset)"
     nbformat.write(nb, notebooks / "demo.ipynb")
+    other = nbformat.v4.new_notebook(metadata=nb.metadata)
+    other.cells = [nbformat.v4.new_code_cell("raise RuntimeError('must not run')")]
+    nbformat.write(other, notebooks / "other.ipynb")  # no preset parameter
     out_dir = tmp_path / "out"
     assert main([*args, "--preset", "fast", "--out", str(out_dir)]) == 0
     out = capsys.readouterr().out
     assert "paper set (fast preset): 0/4 trials stored" in out
+    assert "not run at the fast preset (no preset parameter): other.ipynb" in out
+    assert sorted(p.name for p in out_dir.iterdir()) == ["demo.ipynb"]
+    (notebooks / "other.ipynb").unlink()
     assert {c.gp_fit for c in ResultStore(results).configs()} == {"gpy", "numpy"}
     executed = nbformat.read(out_dir / "demo.ipynb", as_version=4)
     assert executed.cells[0].source == "trials = 30\npreset = 'fast'"

@@ -21,7 +21,19 @@ from mbmf.config import PRESETS, Config
 from mbmf.paths import ROOT, notebooks_dir
 from mbmf.results import ResultStore
 
-NOTEBOOKS = ["fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "table1", "table2"]
+NOTEBOOKS = [
+    "fig1",
+    "fig2",
+    "fig3",
+    "fig4",
+    "fig5",
+    "fig6",
+    "fig7",
+    "fig8",
+    "presets",
+    "table1",
+    "table2",
+]
 
 
 # ------------------------------------------------------------------ parameter checks
