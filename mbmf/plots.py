@@ -845,7 +845,7 @@ def setting_figure(diffs: pd.DataFrame, *, base: str, other: str) -> Figure:
         ax.grid(axis="x", alpha=0.3)
     axes[0].plot([], [], "o", color="0.3", label="final best cost")
     axes[0].plot([], [], "o", color="0.3", mfc="white", label="best cost averaged over iterations")
-    axes[0].legend(frameon=False, fontsize="small", loc="upper right")
+    fig.legend(frameon=False, fontsize="small", loc="outside lower center", ncols=2)
     fig.suptitle(f"The same trials with the {other} settings against the {base} settings")
     return fig
 
