@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import sys
 from collections.abc import Sequence
 from dataclasses import MISSING, fields
@@ -360,6 +361,8 @@ def _reproduce(args) -> int:
     _check_parallel(args)
     if args.no_sweep and args.no_notebooks:
         raise _UsageError("--no-sweep and --no-notebooks together leave nothing to do")
+    if args.out is not None and args.no_notebooks:
+        raise _UsageError("--out is where the notebooks go; it does nothing with --no-notebooks")
     if args.no_sweep and args.scheduler is not None:
         raise _UsageError("--scheduler is for the paper sweep; the notebooks run here (use --jobs)")
     store = _store(args)
@@ -393,7 +396,13 @@ def _reproduce(args) -> int:
         # (the comparison of presets) belongs to the paper's settings.
         import papermill
 
-        kept = [nb for nb in notebooks if "preset" in papermill.inspect_notebook(str(nb))]
+        def takes_preset(nb: Path) -> bool:
+            try:
+                return "preset" in papermill.inspect_notebook(str(nb))
+            except Exception:  # noqa: BLE001  (unreadable: run it, so that it is reported)
+                return True
+
+        kept = [nb for nb in notebooks if takes_preset(nb)]
         skipped = sorted(nb.name for nb in notebooks if nb not in kept)
         if skipped:
             print(
@@ -455,7 +464,10 @@ def _run_notebook(
         nb = nbformat.read(tmp, as_version=4)
         strip_run_metadata(nb)
         nbformat.write(nb, tmp)
-        os.replace(tmp, path if dest is None else dest)
+        if dest is None or Path(dest).resolve() == path.resolve():
+            os.replace(tmp, path)
+        else:
+            shutil.move(tmp, dest)  # --out may be on another file system
     finally:
         if previous is None:
             os.environ.pop("MBMF_RESULTS", None)

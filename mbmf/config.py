@@ -96,8 +96,9 @@ class Config:
     gp_fit: str = "gpy"
     """How the sparse dynamics GPs are fitted: ``"gpy"`` (GPy's optimiser, the paper
     preset) or ``"numpy"`` (the same bound, starts, bounds and L-BFGS-B limits, evaluated in
-    numpy without GPy's parameter framework; about 5x faster, results differ by optimiser
-    path; :class:`mbmf.models.GPDynamics`, ``fit_backend``)."""
+    numpy without GPy's parameter framework: 3.3-4.8x faster per fit in the benchmark, 13x
+    over the model fits of the whole paper; results differ by optimiser path;
+    :class:`mbmf.models.GPDynamics`, ``fit_backend``)."""
     surface_restarts: int = 2
     """Random restarts of each response-surface fit (besides GPy's default start; the loop
     builds a new surface every iteration)."""

@@ -43,3 +43,24 @@ def test_bad_arguments_are_refused(args, message, tmp_path, monkeypatch, capsys)
     assert exit_.value.code == 2
     assert message in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_committed_tables_are_rendered_from_the_committed_json():
+    """docs/bench_tables.md is what to_markdown makes of docs/bench.json (no hand edits)."""
+    import json
+    from pathlib import Path
+
+    from mbmf.bench import to_markdown
+
+    docs = Path(__file__).resolve().parent.parent / "docs"
+    record = json.loads((docs / "bench.json").read_text())
+    assert to_markdown(record) == (docs / "bench_tables.md").read_text()
+    assert {"jl_speedup_vs_gpy", "hot_path_gflops", "gemm_gflops"} <= set(record)
+    assert (
+        set(record["mbmf_iteration_s"])
+        == set(record["mb_iteration_s"])
+        == {
+            "point-mass",
+            "arm-push",
+        }
+    )

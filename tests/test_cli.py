@@ -256,6 +256,7 @@ def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypat
     for bad, message in (
         (["--no-sweep", "--no-notebooks"], "leave nothing to do"),
         (["--no-sweep", "--scheduler", "tcp://127.0.0.1:1"], "--scheduler is for the paper sweep"),
+        (["--no-notebooks", "--out", "x"], "--out is where the notebooks go"),
     ):
         assert main([*args, *bad]) == 2
         assert message in capsys.readouterr().err

@@ -121,3 +121,24 @@ def test_numpy_fit_builds_no_gpy_model_until_asked_and_falls_back_on_failure(mon
     for kept, old in zip(model._params, before, strict=True):
         np.testing.assert_array_equal(kept, old)
     assert np.all(np.isfinite(model.predict(S[:5], A[:5])[1]))
+
+
+def test_numpy_fit_switches_to_sparse_once_the_data_exceed_the_inducing_inputs():
+    """Fewer transitions than inducing inputs: an exact GPy GP (as with fit_backend="gpy");
+    beyond: the numpy sparse fit, whose GPy models are built on demand as sparse ones."""
+    import GPy
+
+    rng = np.random.default_rng(6)
+    S = rng.normal(size=(200, 2))
+    A = rng.uniform(-1, 1, size=(200, 1))
+    S1 = S + 0.1 * np.sin(S) + 0.05 * A + 1e-3 * rng.normal(size=S.shape)
+    model = GPDynamics(max_points=200, inducing=30, restarts=0, fit_backend="numpy")
+    model.fit(Transitions(S[:25], A[:25], S1[:25]), np.random.default_rng(0))
+    assert model._train is None and all(type(g) is GPy.models.GPRegression for g in model.models)
+    model.fit(Transitions(S, A, S1), np.random.default_rng(1))  # warm start from the exact fit
+    assert model._train is not None and model._models == []
+    assert all(isinstance(g, GPy.models.SparseGPRegression) for g in model.models)
+    mean, var = model.predict(S[:20], A[:20])
+    mean_ref, var_ref = model.predict_gpy(S[:20], A[:20])
+    np.testing.assert_allclose(mean, mean_ref, rtol=1e-6, atol=1e-6 * float(model.y_std.min()))
+    np.testing.assert_allclose(var, var_ref, rtol=1e-4, atol=1e-9)  # round-off near the floor

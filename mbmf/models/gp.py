@@ -335,7 +335,10 @@ class GPDynamics:
                 from mbmf.models.vfe import vfe_bound
 
                 best, fell_back = self._params[i], True
-                ll = vfe_bound(np.log(best), X, Y[:, i], Z)[0]
+                try:
+                    ll = vfe_bound(np.log(best), X, Y[:, i], Z)[0]
+                except (np.linalg.LinAlgError, ValueError, FloatingPointError):
+                    ll = float("nan")  # reported only; the predictor below needs no bound
             params.append(np.array(best, dtype=float))
             total_ll += float(ll)
         self._models, self._train = [], (X, Y, Z)
