@@ -264,12 +264,17 @@ def _changed_settings(config) -> str:
     )
 
 
+def _set_name(preset: str) -> str:
+    """``"paper set"`` or ``"paper set at the fast preset"``."""
+    return "paper set" if preset == "paper" else f"paper set at the {preset} preset"
+
+
 def _status(args) -> int:
-    from mbmf.config import preset_settings
+    from mbmf.config import PRESETS, preset_settings
     from mbmf.experiments import PAPER, compute_projection, paper_configs
 
     settings = preset_settings(args.preset)
-    named = "paper set" if args.preset == "paper" else f"paper set at the {args.preset} preset"
+    named = _set_name(args.preset)
     store = _store(args)
     stored = store.configs()
     print(f"results folder: {_display(store.root)} (mbmf {store.version})")
@@ -300,16 +305,16 @@ def _status(args) -> int:
         if unknown:
             text += f"; {unknown} more trial(s) of configurations with none stored are not included"
         print(text)
-    from mbmf.config import PRESETS
-
     for name in PRESETS:
         if name == args.preset:
             continue
         keys = {store.key(c) for task in PAPER for c in paper_configs(task, **PRESETS[name])}
         have = sum(store.key(c) in keys for c in stored)
         if have:
-            label = "paper set" if name == "paper" else f"paper set at the {name} preset"
-            print(f"\n{label}: {have}/{len(keys)} trials stored (mbmf status --preset {name})")
+            print(
+                f"\n{_set_name(name)}: {have}/{len(keys)} trials stored "
+                f"(mbmf status --preset {name})"
+            )
         paper_keys |= keys
     others: dict[tuple, int] = {}
     for c in stored:

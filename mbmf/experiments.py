@@ -555,18 +555,7 @@ def paired_differences(frame: pd.DataFrame, reference: str = "MB") -> pd.DataFra
     columns = ["task", "label", "n", "final", "final_se", "curve", "curve_se"]
     rows = []
     for head, diff in _paired_diffs(frame, reference):
-        per_seed = diff.groupby(level="seed")
-        final, curve = per_seed.last(), per_seed.mean()  # sorted: last = latest iteration
-        rows.append(
-            {
-                **head,
-                "n": len(final),
-                "final": final.mean(),
-                "final_se": _standard_error(final),
-                "curve": curve.mean(),
-                "curve_se": _standard_error(curve),
-            }
-        )
+        rows.append({**head, **_diff_summary(diff)})
     if not rows:
         return pd.DataFrame(columns=columns)
     return _paper_order(pd.DataFrame(rows))[columns].reset_index(drop=True)
@@ -665,27 +654,36 @@ def setting_differences(base: pd.DataFrame, other: pd.DataFrame) -> pd.DataFrame
         pair = pd.concat([a, b], axis=1, keys=["base", "other"], join="inner").sort_index()
         if pair.empty:
             continue
-        per_seed = pair.groupby(level="seed")
-        last, mean = per_seed.last(), per_seed.mean()
-        diff, curve = last["other"] - last["base"], mean["other"] - mean["base"]
+        last = pair.groupby(level="seed").last()  # sorted: last = latest shared iteration
         head = both["other"].iloc[0]
         rows.append(
             {
                 "task": task,
                 "label": label,
                 **{k: head[k] for k in settings},
-                "n": len(diff),
                 "base": last["base"].mean(),
                 "other": last["other"].mean(),
-                "final": diff.mean(),
-                "final_se": _standard_error(diff),
-                "curve": curve.mean(),
-                "curve_se": _standard_error(curve),
+                **_diff_summary(pair["other"] - pair["base"]),
             }
         )
     if not rows:
         return pd.DataFrame(columns=columns)
     return _paper_order(pd.DataFrame(rows))[columns].reset_index(drop=True)
+
+
+def _diff_summary(diff: pd.Series) -> dict:
+    """``n``, ``final``, ``final_se``, ``curve``, ``curve_se`` of a per-seed difference of
+    learning curves indexed by ``(seed, iteration)`` (sorted): over the seeds, the mean and
+    standard error of its value at the last iteration and of its average over iterations."""
+    per_seed = diff.groupby(level="seed")
+    final, curve = per_seed.last(), per_seed.mean()  # sorted: last = latest iteration
+    return {
+        "n": len(final),
+        "final": final.mean(),
+        "final_se": _standard_error(final),
+        "curve": curve.mean(),
+        "curve_se": _standard_error(curve),
+    }
 
 
 def _standard_error(x: pd.Series) -> float:

@@ -95,8 +95,7 @@ class GPPredictor:
         Exact GPs store ``L^{-T}`` (stable square form of the variance); sparse GPs store
         GPy's ``woodbury_inv`` on the inducing inputs (quadratic form, as GPy computes it).
         """
-        Xs, Xsqs, Ws, ells, vs, ns = [], [], [], [], [], []
-        quadratic = False
+        parts, quadratic = [], False
         for gp in models:
             ell = np.asarray(gp.kern.lengthscale, dtype=float) * np.ones(gp.X.shape[1])
             alpha = np.asarray(gp.posterior.woodbury_vector)[:, 0]
@@ -108,21 +107,9 @@ class GPPredictor:
                 L = np.asarray(gp.posterior.woodbury_chol)
                 M = solve_triangular(L, np.eye(L.shape[0]), lower=True).T
                 X = np.asarray(gp.X) / ell
-            Xs.append(X)
-            Xsqs.append((X**2).sum(1))
-            Ws.append(np.concatenate([M, alpha[:, None]], axis=1))
-            ells.append(ell)
-            vs.append(float(gp.kern.variance.values[0]))
-            ns.append(float(gp.likelihood.variance.values[0]))
-        return cls(
-            np.stack(Xs),
-            np.stack(Xsqs),
-            np.stack(Ws),
-            np.stack(ells),
-            np.array(vs),
-            np.array(ns),
-            quadratic,
-        )
+            variance = float(gp.kern.variance.values[0])
+            parts.append((X, M, alpha, ell, variance, float(gp.likelihood.variance.values[0])))
+        return cls._stack(parts, quadratic)
 
     @classmethod
     def from_vfe(
@@ -140,26 +127,29 @@ class GPPredictor:
         """
         from mbmf.models.vfe import vfe_posterior
 
-        Xs, Xsqs, Ws, ells, vs, ns = [], [], [], [], [], []
         D = X.shape[1]
+        parts = []
         for i, h in enumerate(hyps):
             ell = np.asarray(h[1 : 1 + D], dtype=float)
             A, alpha = vfe_posterior(h, X, Y[:, i], Z)
-            Zs = Z / ell
-            Xs.append(Zs)
-            Xsqs.append((Zs**2).sum(1))
-            Ws.append(np.concatenate([A, alpha[:, None]], axis=1))
-            ells.append(ell)
-            vs.append(float(h[0]))
-            ns.append(float(h[1 + D]))
+            parts.append((Z / ell, A, alpha, ell, float(h[0]), float(h[1 + D])))
+        return cls._stack(parts, True)
+
+    @classmethod
+    def _stack(cls, parts: list[tuple], quadratic: bool) -> GPPredictor:
+        """A predictor from one ``(X / lengthscales, M, alpha, lengthscales, signal variance,
+        noise)`` per output, ``M`` being ``L^{-T}`` (exact) or ``A`` (sparse, ``quadratic``)."""
+        Xs, Ms, alphas, ells, variances, noises = zip(*parts, strict=True)
         return cls(
             np.stack(Xs),
-            np.stack(Xsqs),
-            np.stack(Ws),
+            np.stack([(x**2).sum(1) for x in Xs]),
+            np.stack(
+                [np.concatenate([m, a[:, None]], axis=1) for m, a in zip(Ms, alphas, strict=True)]
+            ),
             np.stack(ells),
-            np.array(vs),
-            np.array(ns),
-            True,
+            np.array(variances),
+            np.array(noises),
+            quadratic,
         )
 
     def __post_init__(self) -> None:
