@@ -9,7 +9,13 @@ comparison alike:
 * the floating-point rate of the hot path against this machine's own GEMM rate (one BLAS
   thread, as the trials run);
 * the rate of the hot path's main GEMM alone at its own (thin) shape, which is what this
-  BLAS reaches on those matrices;
+  BLAS reaches on those matrices, and where the rest of the hot path's time goes (its
+  stages timed inside ``J_L``);
+* for sparse GPs, how far the fast path and GPy's ``predict`` each are from the same
+  posterior evaluated in extended precision (``numpy.longdouble``), which tells their
+  round-off apart;
+* ``J_L`` with and without the zeroing of tiny kernel values (:data:`mbmf.models.gp.TINY_KERNEL`),
+  which must give identical values;
 * the bound on that speed-up set by the hardware: the reference's time over the time the
   hot path's GEMMs would take at this machine's own GEMM rate (both sides do the same
   arithmetic, so a speed-up above the bound would need fewer operations, not faster ones);
@@ -26,10 +32,12 @@ comparison alike:
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import platform
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +48,7 @@ from mbmf.config import Config, preset_settings
 from mbmf.loop import run_trial
 from mbmf.model_cost import ModelCost, draw_common_noise, reference_model_cost
 from mbmf.models import GPDynamics
+from mbmf.models.gp import PREDICT_STAGES
 from mbmf.paths import figures_dir
 from mbmf.task import Task, make_task, rollout
 from mbmf.types import Transitions
@@ -91,27 +100,114 @@ def bench_jl(
     noise = draw_common_noise(np.random.default_rng(1), task.horizon, n_particles, task.state_dim)
     thetas = task.sample_theta(np.random.default_rng(2), batch)
     fast = ModelCost(task, model, noise, cache=False)
+    # The same J_L without zeroing tiny kernel values, timed side by side.
+    plain_model = copy.copy(model)
+    plain_model.predictor = replace(model.predictor, flush_tiny=False)
+    plain = ModelCost(task, plain_model, noise, cache=False)
     t_fast = _timeit(lambda: fast(thetas), min_time=0.5, max_reps=5) / batch
+    t_plain = _timeit(lambda: plain(thetas), min_time=0.5, max_reps=5) / batch
     values = fast(thetas)
     t0 = time.perf_counter()
     ref = np.array([reference_model_cost(task, model, noise, th)[0] for th in thetas[:n_ref]])
     t_ref = (time.perf_counter() - t0) / n_ref
     rows = batch * n_particles
     flops = task.horizon * predictor_flops(model, rows) / batch
-    return {
+    out = {
         "n_points": int(model.predictor.X.shape[1]),
         "n_particles": n_particles,
         "batch": batch,
         "jl_fast_ms": 1e3 * t_fast,
         "jl_reference_ms": 1e3 * t_ref,
         "jl_speedup_vs_gpy": t_ref / t_fast,
-        "max_rel_diff": float(np.max(np.abs(values[:n_ref] - ref) / np.abs(ref))),
+        "max_rel_diff": _max_rel(values[:n_ref], ref),
         "hot_path_gflops": flops / t_fast / 1e9,
         # The reference against the hot path's GEMMs alone at the GEMM rate.
         "jl_speedup_bound": t_ref / (flops / (gemm * 1e9)),
         # The rate of the hot path's main GEMM alone, at its own shape.
         "shape_gemm_gflops": shape_gemm_gflops(model, min(rows, fast.max_rows)),
+        "jl_no_flush_ms": 1e3 * t_plain,
+        "flush_identical": bool(np.array_equal(plain(thetas), values)),
+        **stage_times(fast, thetas),
     }
+    if model.predictor.quadratic:
+        exact = ExtendedPrecisionPosterior(model)
+        hp = np.array([reference_model_cost(task, exact, noise, th)[0] for th in thetas[:n_ref]])
+        out["gpy_vs_extended_precision"] = _max_rel(ref, hp)
+        out["fast_vs_extended_precision"] = _max_rel(values[:n_ref], hp)
+        out["longdouble_eps"] = float(np.finfo(np.longdouble).eps)
+    return out
+
+
+def _max_rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a - b) / np.abs(b)))
+
+
+def stage_times(cost: ModelCost, thetas: np.ndarray, repeats: int = 3) -> dict:
+    """Where ``J_L``'s time goes: the stages of
+    :meth:`mbmf.models.gp.GPPredictor.predict` timed inside ``cost(thetas)``, in ms per
+    policy, from the fastest of ``repeats`` calls; the rest (features, policy, sampling,
+    running cost, normalisation) is ``"outside the GPs"``."""
+    best = None
+    for _ in range(repeats):
+        stages: dict[str, float] = {}
+        cost.model.stage_times = stages
+        t0 = time.perf_counter()
+        try:
+            cost(thetas)
+        finally:
+            cost.model.stage_times = None
+        total = time.perf_counter() - t0
+        if best is None or total < best[0]:
+            best = (total, stages)
+    total, stages = best
+    ordered = {k: stages.get(k, 0.0) for k in PREDICT_STAGES}
+    ordered["outside the GPs"] = total - sum(stages.values())
+    per = 1e3 / len(thetas)
+    return {"stages_ms": {k: v * per for k, v in ordered.items()}, "stages_total_ms": total * per}
+
+
+class ExtendedPrecisionPosterior:
+    """The posterior of fitted sparse GPy GPs evaluated in ``numpy.longdouble``.
+
+    GPy's ``predict`` and :class:`~mbmf.models.gp.GPPredictor` both evaluate
+    ``k(z) a`` and ``k** - k(z) A k(z)^T`` (``a``, ``A`` GPy's ``woodbury_vector`` and
+    ``woodbury_inv``) in float64, where the difference loses digits to cancellation. Here
+    the kernel is built from the exact differences ``z - x`` and both forms are summed in
+    extended precision from the same float64 posterior, then rounded to float64: the value
+    that both approximate. Offers ``predict_gpy`` so that
+    :func:`~mbmf.model_cost.reference_model_cost` can roll it out.
+    """
+
+    def __init__(self, model: GPDynamics) -> None:
+        ld = np.longdouble
+        self.model = model
+        self.parts = []
+        for gp in model.models:
+            D = gp.X.shape[1]
+            ell = (np.asarray(gp.kern.lengthscale, float) * np.ones(D)).astype(ld)
+            self.parts.append(
+                (
+                    np.asarray(gp.Z, float).astype(ld) / ell,
+                    ell,
+                    np.asarray(gp.posterior.woodbury_vector, float)[:, 0].astype(ld),
+                    np.asarray(gp.posterior.woodbury_inv, float).astype(ld),
+                    ld(float(gp.kern.variance.values[0])),
+                    ld(float(gp.likelihood.variance.values[0])),
+                )
+            )
+
+    def predict_gpy(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and variance of ``s_{k+1}`` like :meth:`GPDynamics.predict_gpy`."""
+        m = self.model
+        Zn = m.normalise_inputs(states, actions).astype(np.longdouble)
+        mean = np.empty((Zn.shape[0], len(self.parts)))
+        var = np.empty_like(mean)
+        for i, (X, ell, a, A, s2, noise) in enumerate(self.parts):
+            k = s2 * np.exp(-0.5 * (((Zn / ell)[:, None, :] - X[None]) ** 2).sum(-1))
+            mean[:, i] = (k @ a).astype(float)
+            quad = np.einsum("bj,jk,bk->b", k, A, k)
+            var[:, i] = (np.maximum(s2 - quad, np.longdouble(1e-15)) + noise).astype(float)
+        return states + m.y_mean + mean * m.y_std, var * m.y_std**2
 
 
 def shape_gemm_gflops(model: GPDynamics, rows: int) -> float:
@@ -377,6 +473,17 @@ def run_benchmark(quick: bool = False, log=print) -> dict:
                     f"{r['hot_path_gflops']:.1f} GFLOP/s (its GEMM alone at its shape "
                     f"{r['shape_gemm_gflops']:.1f})"
                 )
+                log(
+                    "  stages (ms per policy): "
+                    + ", ".join(f"{k} {v:.3f}" for k, v in r["stages_ms"].items())
+                    + f"; without zeroing tiny kernel values {r['jl_no_flush_ms']:.2f} ms, "
+                    f"identical: {r['flush_identical']}"
+                )
+                if "gpy_vs_extended_precision" in r:
+                    log(
+                        f"  against extended precision: GPy {r['gpy_vs_extended_precision']:.1e}"
+                        f", fast {r['fast_vs_extended_precision']:.1e}"
+                    )
         result["jl"] = jl
         default = "sparse" if cfg.gp_inducing else "exact"
         result["jl_speedup_vs_gpy"] = jl[default]["jl_speedup_vs_gpy"]
@@ -459,6 +566,10 @@ def to_markdown(r: dict) -> str:
         "is the GPy reference's time over the time of the hot path's GEMMs at that rate: "
         "the largest speed-up possible without doing less arithmetic.",
         "",
+    ]
+    if all("stages_ms" in j for j in r["jl"].values()):
+        lines += _stage_table(r["jl"]) + [""] + _round_off_table(r["jl"]) + [""]
+    lines += [
         "## One iteration at the default settings and at the fast preset",
         "",
         f"The fast preset: {fast} (`mbmf.config.PRESETS`).",
@@ -527,6 +638,58 @@ def to_markdown(r: dict) -> str:
                 f"{f['numpy_better_refits']} / {f['gpy_better_refits']} |"
             )
     return "\n".join(lines) + "\n"
+
+
+def _stage_table(jl: dict) -> list[str]:
+    """Where J_L's time goes, per dynamics model (ms per policy and share)."""
+    kinds = list(jl)
+    stages = list(next(iter(jl.values()))["stages_ms"])
+    lines = [
+        "### Where J_L's time goes",
+        "",
+        "The predictor's stages timed inside one batched J_L call, ms per policy (share of "
+        "the call). The GEMM is `k(Z, X) @ [A | alpha]`; the log-kernel GEMM is the thin "
+        "one that gives `log k`; outside the GPs: features, policy, sampling, running cost.",
+        "",
+        "| stage | " + " | ".join(kinds) + " |",
+        "|---|" + "---|" * len(kinds),
+    ]
+    for stage in stages:
+        cells = []
+        for k in kinds:
+            ms, total = jl[k]["stages_ms"][stage], jl[k]["stages_total_ms"]
+            cells.append(f"{ms:.3f} ({ms / total:.0%})")
+        lines.append(f"| {stage} | " + " | ".join(cells) + " |")
+    lines.append("| total | " + " | ".join(f"{jl[k]['stages_total_ms']:.3f}" for k in kinds) + " |")
+    return lines
+
+
+def _round_off_table(jl: dict) -> list[str]:
+    """Agreement with GPy, each side against extended precision, and the tiny-kernel
+    zeroing measured side by side."""
+    lines = [
+        "### Round-off, and the zeroing of tiny kernel values",
+        "",
+        "Max relative difference of J_L over the reference policies. Extended precision: the "
+        "same sparse posterior evaluated in `numpy.longdouble` "
+        "(`mbmf.bench.ExtendedPrecisionPosterior`), the value both float64 evaluations "
+        "approximate. Zeroing: J_L with kernel values below 1e-290 set to zero (the default) "
+        "and without, timed side by side.",
+        "",
+        "| dynamics model | fast vs GPy | GPy vs extended precision | fast vs extended "
+        "precision | J_L without zeroing (ms) | with (ms) | identical |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for kind, j in jl.items():
+        g, f = j.get("gpy_vs_extended_precision"), j.get("fast_vs_extended_precision")
+        lines.append(
+            f"| {kind} | {j['max_rel_diff']:.1e} | "
+            + (f"{g:.1e} | {f:.1e} | " if g is not None else "- | - | ")
+            + f"{j['jl_no_flush_ms']:.2f} | {j['jl_fast_ms']:.2f} | "
+            + ("yes" if j["flush_identical"] else "**no**")
+            + " |"
+        )
+    return lines
 
 
 def _cpu_count() -> int:

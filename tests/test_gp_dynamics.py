@@ -144,3 +144,46 @@ def test_nan_transitions_rejected():
     data.next_states[3, 1] = np.nan
     with pytest.raises(ValueError, match="NaN"):
         GPDynamics().fit(data, np.random.default_rng(0))
+
+
+def test_tiny_kernel_values_are_zeroed_without_changing_predictions(fitted):
+    """Far from the data the kernel underflows towards subnormals, which slow the GEMM;
+    zeroing values below TINY_KERNEL leaves every prediction bit-identical, and the cheap
+    row test of GPPredictor.predict finds every row that holds such a value."""
+    from dataclasses import replace
+
+    from mbmf.models.gp import PREDICT_STAGES, TINY_KERNEL
+
+    p = fitted.predictor
+    rng = np.random.default_rng(5)
+    # Inputs at distances from the data where log k runs from about 0 to below -745.
+    radius = np.geomspace(0.1, 80.0, 400)[:, None] * p.lengthscale.max(0)
+    Z = rng.normal(size=(400, p.X.shape[2])) * radius
+    for i in range(p.n_out):
+        Zi = Z / p.lengthscale[i]
+        logk = np.log(p.variance[i]) - 0.5 * ((Zi[:, None, :] - p.X[i][None]) ** 2).sum(-1)
+        has_tiny = (logk < np.log(TINY_KERNEL)).any(1)
+        flagged = -0.5 * (Zi**2).sum(1) < p.far[i]
+        assert has_tiny.any() and not has_tiny.all()
+        assert np.all(flagged[has_tiny])
+        assert not flagged.all()  # rows near the data skip the flush
+    stages: dict[str, float] = {}
+    flushed = p.predict(Z, stages=stages)
+    plain = replace(p, flush_tiny=False).predict(Z)
+    # The GPs' own outputs differ only where they are themselves tiny ...
+    for a, b in zip(flushed, plain, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-280)
+    assert not np.array_equal(flushed[0], plain[0])  # far rows did hold tiny values
+    # ... and the model's predictions (state units) are bit-identical.
+    raw = Z * fitted.z_std + fitted.z_mean
+    S, A = raw[:, : fitted.n_state], raw[:, fitted.n_state :]
+    with_flush = fitted.predict(S, A)
+    try:
+        fitted.predictor = replace(p, flush_tiny=False)
+        without = fitted.predict(S, A)
+    finally:
+        fitted.predictor = p
+    for a, b in zip(with_flush, without, strict=True):
+        assert np.array_equal(a, b)
+    assert set(stages) == set(PREDICT_STAGES)  # far rows: the flush stage too
+    assert all(t >= 0 for t in stages.values())

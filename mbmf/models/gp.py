@@ -14,6 +14,7 @@ likelihood noise) to round-off; ``tests/test_gp_dynamics.py`` checks this.
 from __future__ import annotations
 
 import logging
+import time
 import warnings
 from dataclasses import dataclass
 
@@ -24,7 +25,7 @@ from scipy.linalg import solve_triangular
 from mbmf.models.base import FitInfo
 from mbmf.types import Transitions
 
-__all__ = ["GPDynamics", "GPPredictor", "farthest_point_subset"]
+__all__ = ["GPDynamics", "GPPredictor", "PREDICT_STAGES", "TINY_KERNEL", "farthest_point_subset"]
 
 log = logging.getLogger(__name__)
 
@@ -32,6 +33,25 @@ log = logging.getLogger(__name__)
 _LENGTHSCALE_BOUNDS = (1e-2, 1e3)
 _VARIANCE_BOUNDS = (1e-4, 1e2)
 _NOISE_BOUNDS = (1e-6, 1.0)
+
+TINY_KERNEL = 1e-290
+"""Kernel values below this are set to zero before the GEMMs of :meth:`GPPredictor.predict`.
+
+Particles far from every training input have kernel values that underflow into the
+subnormal range, and subnormal operands slow a GEMM down many times over. Zeroing them
+changes a GP's mean only where that mean is itself tiny (below about ``1e-280``) and no
+prediction of :class:`GPDynamics`: such terms are far under half an ulp of the sums they
+enter (stored trials re-run bit-identically, ``tests/test_stored_results.py``)."""
+
+PREDICT_STAGES = ("inputs", "log-kernel GEMM", "flush", "exp", "GEMM", "row sums", "assemble")
+"""The stages :meth:`GPPredictor.predict` times when asked (``flush`` only where some
+kernel values are tiny)."""
+
+_LOG_FLOOR = -700.0
+"""Log-kernel values are raised to this before the exp where some are below
+``log(TINY_KERNEL)``: ``exp(-700)`` is a normal number below :data:`TINY_KERNEL` (zeroed
+after the exp), whereas the exp of arguments whose result underflows runs about 15 times
+slower (measured by ``mbmf.bench``)."""
 
 
 def farthest_point_subset(Z: np.ndarray, m: int, keep_last: int = 0) -> np.ndarray:
@@ -87,6 +107,9 @@ class GPPredictor:
     quadratic: bool = False
     """``W[:, :, :N]`` holds a symmetric ``A`` with ``var = k** - k A k^T`` (sparse GPs)
     instead of ``L^{-T}`` with ``var = k** - |k L^{-T}|^2`` (exact GPs)."""
+    flush_tiny: bool = True
+    """Zero kernel values below :data:`TINY_KERNEL` (the same results, faster where
+    particles leave the data; ``False`` only to measure that, ``mbmf.bench``)."""
 
     @classmethod
     def from_gpy(cls, models: list[GPy.core.GP]) -> GPPredictor:
@@ -156,20 +179,31 @@ class GPPredictor:
         ones = np.ones(self.Xsq.shape + (1,))
         logk0 = (np.log(self.variance)[:, None] - 0.5 * self.Xsq)[..., None]
         object.__setattr__(self, "Xaug", np.concatenate([self.X, logk0, ones], axis=-1))
+        # log k(z, x) >= log s2 - (|z| + max|x|)^2 / 2, so a row can hold a kernel value
+        # below TINY_KERNEL only if |z| > sqrt(2 (log s2 - log TINY_KERNEL)) - max|x|;
+        # stored as the bound on -|z|^2 / 2 that predict compares with (+inf: any row).
+        reach = np.sqrt(2.0 * np.maximum(np.log(self.variance) - np.log(TINY_KERNEL), 0.0))
+        zmax = reach - np.sqrt(self.Xsq.max(1))
+        object.__setattr__(self, "far", np.where(zmax > 0, -0.5 * zmax**2, np.inf))
 
     @property
     def n_out(self) -> int:
         return int(self.X.shape[0])
 
-    def predict(self, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def predict(
+        self, Z: np.ndarray, stages: dict[str, float] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Predictive mean and variance (with likelihood noise) of every GP.
 
         Args:
             Z: ``(B, D)`` inputs in the units the GPs were trained in.
+            stages: if given, the seconds spent in each stage (:data:`PREDICT_STAGES`) are
+                added to it (``mbmf.bench`` reports them).
 
         Returns:
             ``(mean, var)``, each ``(B, n_out)``.
         """
+        lap = _Laps(stages) if stages is not None else _no_lap
         B = Z.shape[0]
         N = self.X.shape[1]
         mean = np.empty((B, self.n_out))
@@ -182,17 +216,49 @@ class GPPredictor:
             Zi = Zaug[:, :-2]
             np.divide(Z, self.lengthscale[i], out=Zi)
             Zaug[:, -1] = -0.5 * np.einsum("bd,bd->b", Zi, Zi)
+            lap("inputs")
             Kx = Zaug @ self.Xaug[i].T
+            lap("log-kernel GEMM")
+            # Rows far from every training input hold log-kernel values that underflow,
+            # where exp and the GEMM run many times slower: they are raised to
+            # _LOG_FLOOR, and after the exp every value below TINY_KERNEL is set to zero.
+            far = self.flush_tiny and bool(np.any(Zaug[:, -1] < self.far[i]))
+            if far:
+                np.maximum(Kx, _LOG_FLOOR, out=Kx)
+                lap("flush")
             np.exp(Kx, out=Kx)
+            lap("exp")
+            if far:
+                Kx[Kx < TINY_KERNEL] = 0.0
+                lap("flush")
             G = Kx @ self.W[i]
-            mean[:, i] = G[:, N]
+            lap("GEMM")
             # var = k(z, z) - |L^{-1} k|^2 (+ noise for the predictive). This is the stable
             # form; GPy computes k K_y^{-1} k^T, which agrees up to round-off of order
             # 1e-16 * cond(K_y) * variance (visible only where var is near the noise floor).
             quad = np.einsum("bj,bj->b", G[:, :N], Kx if self.quadratic else G[:, :N])
+            lap("row sums")
+            mean[:, i] = G[:, N]
             # Latent variance clipped as GPy does (at 1e-15), then the likelihood noise.
             var[:, i] = np.maximum(self.variance[i] - quad, 1e-15) + self.noise[i]
+            lap("assemble")
         return mean, var
+
+
+class _Laps:
+    """``lap(stage)`` adds the seconds since the previous lap to ``totals[stage]``."""
+
+    def __init__(self, totals: dict[str, float]) -> None:
+        self.totals, self.t = totals, time.perf_counter()
+
+    def __call__(self, stage: str) -> None:
+        now = time.perf_counter()
+        self.totals[stage] = self.totals.get(stage, 0.0) + now - self.t
+        self.t = now
+
+
+def _no_lap(stage: str) -> None:
+    """The lap of an untimed :meth:`GPPredictor.predict`."""
 
 
 class GPDynamics:
@@ -249,6 +315,8 @@ class GPDynamics:
         self._train: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # numpy fit
         self.z_mean = self.z_std = self.y_mean = self.y_std = None
         self.n_state = 0
+        self.stage_times: dict[str, float] | None = None
+        """If a dict, :meth:`predict` adds the predictor's seconds per stage to it."""
 
     # ------------------------------------------------------------------ fitting
     def fit(self, data: Transitions, rng: np.random.Generator) -> FitInfo:
@@ -359,7 +427,8 @@ class GPDynamics:
         """Mean and variance of ``s_{k+1}`` for ``(B, n)`` states and ``(B, m)`` actions."""
         if self.predictor is None:
             raise RuntimeError("GPDynamics.predict called before fit")
-        mean, var = self.predictor.predict(self.normalise_inputs(states, actions))
+        Zn = self.normalise_inputs(states, actions)
+        mean, var = self.predictor.predict(Zn, stages=self.stage_times)
         return states + self.y_mean + mean * self.y_std, var * self.y_std**2
 
     def predict_gpy(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
