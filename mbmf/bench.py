@@ -45,11 +45,12 @@ from threadpoolctl import threadpool_info, threadpool_limits
 
 import mbmf
 from mbmf.config import Config, preset_settings
-from mbmf.loop import run_trial
+from mbmf.loop import dynamics_model, run_trial
 from mbmf.model_cost import ModelCost, draw_common_noise, reference_model_cost
 from mbmf.models import GPDynamics
 from mbmf.models.gp import PREDICT_STAGES
 from mbmf.paths import figures_dir
+from mbmf.results import comparable
 from mbmf.task import Task, make_task, rollout
 from mbmf.types import Transitions
 
@@ -66,6 +67,21 @@ def _timeit(fn, min_time: float = 0.3, max_reps: int = 50) -> float:
         dt = time.perf_counter() - t0
         best, total, reps = min(best, dt), total + dt, reps + 1
     return best
+
+
+def _timeit_pair(fa, fb, min_time: float = 2.0, min_reps: int = 3, max_reps: int = 20):
+    """Best wall times of ``fa()`` and ``fb()`` called in turn (after one warm-up call each),
+    so that the noise of a shared machine falls on both alike."""
+    fa(), fb()
+    best, total, reps = [np.inf, np.inf], 0.0, 0
+    while reps < min_reps or (total < min_time and reps < max_reps):
+        for j, fn in enumerate((fa, fb)):
+            t0 = time.perf_counter()
+            fn()
+            dt = time.perf_counter() - t0
+            best[j], total = min(best[j], dt), total + dt
+        reps += 1
+    return best[0], best[1]
 
 
 def gemm_gflops(n: int = 2000) -> float:
@@ -104,8 +120,7 @@ def bench_jl(
     plain_model = copy.copy(model)
     plain_model.predictor = replace(model.predictor, flush_tiny=False)
     plain = ModelCost(task, plain_model, noise, cache=False)
-    t_fast = _timeit(lambda: fast(thetas), min_time=0.5, max_reps=5) / batch
-    t_plain = _timeit(lambda: plain(thetas), min_time=0.5, max_reps=5) / batch
+    t_fast, t_plain = (t / batch for t in _timeit_pair(lambda: fast(thetas), lambda: plain(thetas)))
     values = fast(thetas)
     t0 = time.perf_counter()
     ref = np.array([reference_model_cost(task, model, noise, th)[0] for th in thetas[:n_ref]])
@@ -127,6 +142,9 @@ def bench_jl(
         "shape_gemm_gflops": shape_gemm_gflops(model, min(rows, fast.max_rows)),
         "jl_no_flush_ms": 1e3 * t_plain,
         "flush_identical": bool(np.array_equal(plain(thetas), values)),
+        # The same on policies drawn across the whole search box, as DIRECT samples them,
+        # whose particles leave the data.
+        **_box_policies(task, fast, plain, batch),
         **stage_times(fast, thetas),
     }
     if model.predictor.quadratic:
@@ -136,6 +154,19 @@ def bench_jl(
         out["fast_vs_extended_precision"] = _max_rel(values[:n_ref], hp)
         out["longdouble_eps"] = float(np.finfo(np.longdouble).eps)
     return out
+
+
+def _box_policies(task: Task, fast: ModelCost, plain: ModelCost, batch: int) -> dict:
+    """``J_L`` with and without zeroing tiny kernel values on ``batch`` policies uniform in
+    the policy box (ms per policy) and whether the two agree bit for bit."""
+    rng = np.random.default_rng(3)
+    thetas = rng.uniform(task.theta_low, task.theta_high, (batch, task.n_params))
+    t_fast, t_plain = _timeit_pair(lambda: fast(thetas), lambda: plain(thetas))
+    return {
+        "box_jl_ms": 1e3 * t_fast / batch,
+        "box_jl_no_flush_ms": 1e3 * t_plain / batch,
+        "box_flush_identical": bool(np.array_equal(fast(thetas), plain(thetas))),
+    }
 
 
 def _max_rel(a: np.ndarray, b: np.ndarray) -> float:
@@ -220,15 +251,27 @@ def shape_gemm_gflops(model: GPDynamics, rows: int) -> float:
     return 2.0 * rows * N * (N + 1) / _timeit(lambda: a @ b, min_time=0.3, max_reps=200) / 1e9
 
 
-def bench_iterations(task_name: str, iterations: int, seed: int = 0, preset: str = "paper") -> dict:
-    """Per-iteration wall time of MBMF (F=1) and MB at the settings of ``preset``."""
+def bench_iterations(
+    task_name: str, iterations: int, seed: int = 0, preset: str = "paper", unzeroed: bool = False
+) -> dict:
+    """Per-iteration wall time of MBMF (F=1) and MB at the settings of ``preset``.
+
+    With ``unzeroed``, MBMF runs a second time right after with tiny kernel values left as
+    they are (``"mbmf, no zeroing"``; ``"identical"``: whether its records equal the first
+    run's, as they must).
+    """
     out = {}
     settings = preset_settings(preset)
-    for method in ("mbmf", "mb"):
+    runs = [("mbmf", None), ("mb", None)]
+    if unzeroed:
+        runs.insert(1, ("mbmf, no zeroing", _unzeroed_model))
+    results = {}
+    for name, factory in runs:
+        method = name.split(",")[0]
         cfg = Config(
             task=task_name, method=method, F=1, iterations=iterations, seed=seed, **settings
         )
-        res = run_trial(cfg)
+        res = results[name] = run_trial(cfg, model_factory=factory)
         its = [r for r in res.records if r.iteration > 0]
         parts = {
             k: float(np.mean([getattr(r, k) for r in its]))
@@ -236,8 +279,25 @@ def bench_iterations(task_name: str, iterations: int, seed: int = 0, preset: str
         }
         parts["total"] = float(sum(parts.values()))
         parts["n_jl"] = float(np.mean([r.n_jl for r in its]))
-        out[method] = parts
+        out[name] = parts
+    if unzeroed:
+        same = comparable(results["mbmf"]) == comparable(results["mbmf, no zeroing"])
+        out["mbmf, no zeroing"]["identical"] = bool(same)
     return out
+
+
+class _UnzeroedGPDynamics(GPDynamics):
+    """:class:`GPDynamics` whose predictor leaves tiny kernel values as they are."""
+
+    def fit(self, data: Transitions, rng: np.random.Generator):
+        info = super().fit(data, rng)
+        self.predictor = replace(self.predictor, flush_tiny=False)
+        return info
+
+
+def _unzeroed_model(cfg: Config) -> GPDynamics:
+    """The trials' dynamics model (:func:`mbmf.loop.dynamics_model`) without the zeroing."""
+    return dynamics_model(cfg, _UnzeroedGPDynamics)
 
 
 def bench_scaling(task: Task, sizes: list[int], particles: list[int], inducing: int) -> dict:
@@ -460,7 +520,8 @@ def run_benchmark(quick: bool = False, log=print) -> dict:
                     point,
                     model,
                     n_particles,
-                    (64 if quick else 256) * cfg.n_particles // n_particles,
+                    # About a second per batched call: the exact GP costs 100x more.
+                    (64 if quick else 256) * cfg.n_particles // n_particles // (1 if ind else 16),
                     n_ref=2 if quick else 5,
                     gemm=result["gemm_gflops"],
                 )
@@ -477,7 +538,9 @@ def run_benchmark(quick: bool = False, log=print) -> dict:
                     "  stages (ms per policy): "
                     + ", ".join(f"{k} {v:.3f}" for k, v in r["stages_ms"].items())
                     + f"; without zeroing tiny kernel values {r['jl_no_flush_ms']:.2f} ms, "
-                    f"identical: {r['flush_identical']}"
+                    f"identical: {r['flush_identical']}; policies across the box "
+                    f"{r['box_jl_ms']:.2f} ms, without zeroing {r['box_jl_no_flush_ms']:.2f} ms, "
+                    f"identical: {r['box_flush_identical']}"
                 )
                 if "gpy_vs_extended_precision" in r:
                     log(
@@ -493,12 +556,24 @@ def run_benchmark(quick: bool = False, log=print) -> dict:
         its = {}
         for preset in ("paper", "fast"):
             for task_name in ("point-mass", "arm-push"):
-                t = bench_iterations(task_name, 1 if quick else 4, preset=preset)
+                t = bench_iterations(
+                    task_name,
+                    1 if quick else 4,
+                    preset=preset,
+                    unzeroed=(preset, task_name) == ("paper", "point-mass"),
+                )
                 its.setdefault(preset, {})[task_name] = t
                 log(
                     f"{task_name}, {preset} preset: MBMF iteration {t['mbmf']['total']:.2f} s, "
                     f"MB iteration {t['mb']['total']:.2f} s"
                 )
+                if "mbmf, no zeroing" in t:
+                    u = t["mbmf, no zeroing"]
+                    log(
+                        f"  MBMF without zeroing tiny kernel values {u['total']:.2f} s "
+                        f"(acquisition {u['t_acquisition']:.2f} s against "
+                        f"{t['mbmf']['t_acquisition']:.2f} s), identical: {u['identical']}"
+                    )
         result["iterations"] = its
         result["fast_preset"] = preset_settings("fast")
         result["mbmf_iteration_s"] = {k: v["mbmf"]["total"] for k, v in its["paper"].items()}
@@ -554,8 +629,8 @@ def to_markdown(r: dict) -> str:
         shape = j.get("shape_gemm_gflops")
         lines.append(
             f"| {kind} | {j['n_points']} | {j['n_particles']} | {j['jl_fast_ms']:.2f} | "
-            f"{j['jl_reference_ms']:.1f} | {j['jl_speedup_vs_gpy']:.0f}x | "
-            f"{j['jl_speedup_bound']:.0f}x | {j['max_rel_diff']:.1e} | "
+            f"{j['jl_reference_ms']:.1f} | {_times(j['jl_speedup_vs_gpy'])} | "
+            f"{_times(j['jl_speedup_bound'])} | {j['max_rel_diff']:.1e} | "
             f"{j['hot_path_gflops']:.1f} | {j['hot_path_gflops'] / r['gemm_gflops']:.0%} | "
             + (f"{shape:.1f} ({shape / r['gemm_gflops']:.0%}) |" if shape else "- |")
         )
@@ -581,8 +656,11 @@ def to_markdown(r: dict) -> str:
     for preset, tasks in r["iterations"].items():
         for task, its in tasks.items():
             for method, t in its.items():
+                label = method.upper() + (
+                    "" if t.get("identical", True) else " (**records differ**)"
+                )
                 lines.append(
-                    f"| {task} | {preset} | {method.upper()} | {t['total']:.2f} | "
+                    f"| {task} | {preset} | {label} | {t['total']:.2f} | "
                     f"{t['t_model']:.2f} | {t['t_surface']:.2f} | {t['t_acquisition']:.2f} | "
                     f"{t['t_rollout']:.3f} | {t['n_jl']:.0f} |"
                 )
@@ -640,6 +718,11 @@ def to_markdown(r: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _times(x: float) -> str:
+    """A speed-up factor: one decimal below 10x."""
+    return f"{x:.1f}x" if x < 10 else f"{x:.0f}x"
+
+
 def _stage_table(jl: dict) -> list[str]:
     """Where J_L's time goes, per dynamics model (ms per policy and share)."""
     kinds = list(jl)
@@ -674,11 +757,14 @@ def _round_off_table(jl: dict) -> list[str]:
         "same sparse posterior evaluated in `numpy.longdouble` "
         "(`mbmf.bench.ExtendedPrecisionPosterior`), the value both float64 evaluations "
         "approximate. Zeroing: J_L with kernel values below 1e-290 set to zero (the default) "
-        "and without, timed side by side.",
+        "and without, timed side by side, on the benchmark's policies (theta ~ N(0, I)) and "
+        "on as many drawn uniformly across the policy box, as DIRECT samples it, whose "
+        "particles leave the data.",
         "",
         "| dynamics model | fast vs GPy | GPy vs extended precision | fast vs extended "
-        "precision | J_L without zeroing (ms) | with (ms) | identical |",
-        "|---|---|---|---|---|---|---|",
+        "precision | J_L without zeroing (ms) | with (ms) | identical | policies across the "
+        "box: without (ms) | with (ms) | identical |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for kind, j in jl.items():
         g, f = j.get("gpy_vs_extended_precision"), j.get("fast_vs_extended_precision")
@@ -687,6 +773,8 @@ def _round_off_table(jl: dict) -> list[str]:
             + (f"{g:.1e} | {f:.1e} | " if g is not None else "- | - | ")
             + f"{j['jl_no_flush_ms']:.2f} | {j['jl_fast_ms']:.2f} | "
             + ("yes" if j["flush_identical"] else "**no**")
+            + f" | {j['box_jl_no_flush_ms']:.2f} | {j['box_jl_ms']:.2f} | "
+            + ("yes" if j["box_flush_identical"] else "**no**")
             + " |"
         )
     return lines

@@ -41,7 +41,7 @@ from mbmf.task import (
 )
 from mbmf.types import Transitions
 
-__all__ = ["IterationRecord", "TrialResult", "run_trial", "run_task"]
+__all__ = ["IterationRecord", "TrialResult", "dynamics_model", "run_trial", "run_task"]
 
 log = logging.getLogger(__name__)
 
@@ -166,6 +166,18 @@ def run_trial(
         return _run_trial(*args)
 
 
+def dynamics_model(cfg: Config, cls: type[GPDynamics] = GPDynamics) -> GPDynamics:
+    """The trials' dynamics model for ``cfg`` (the default ``model_factory``): one GP per
+    state dimension (Section 6.2) with the configuration's data bound, restarts, inducing
+    inputs and fit; ``cls`` a subclass of :class:`GPDynamics` to build instead."""
+    return cls(
+        max_points=cfg.gp_max_points,
+        restarts=cfg.gp_restarts,
+        inducing=cfg.gp_inducing or None,
+        fit_backend=cfg.gp_fit,
+    )
+
+
 def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> TrialResult:
     task = task if task is not None else make_task(config.task)
     if rng is not None and prefix is not None:
@@ -175,15 +187,7 @@ def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> T
     method, F, K = config.method, config.F, config.K
     lo, hi = task.theta_low, task.theta_high
     if model_factory is None:
-
-        def model_factory(cfg: Config) -> DynamicsModel:
-            return GPDynamics(
-                max_points=cfg.gp_max_points,
-                restarts=cfg.gp_restarts,
-                inducing=cfg.gp_inducing or None,
-                fit_backend=cfg.gp_fit,
-            )
-
+        model_factory = dynamics_model
     result = TrialResult(config=config)
     D1: list[Transitions] = []  # dynamics data (s_k, a_k, s_{k+1})
     D2_theta: list[np.ndarray] = []  # response-surface data (theta, J(theta))

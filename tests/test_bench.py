@@ -1,12 +1,46 @@
-"""The refit part of the benchmark runs and compares like with like (no timing asserted)."""
+"""The benchmark's parts run and compare like with like (no timing asserted)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from mbmf.bench import bench_refit, main
+from mbmf.bench import ExtendedPrecisionPosterior, bench_jl, bench_refit, collect, main
+from mbmf.models import GPDynamics
+from mbmf.models.gp import PREDICT_STAGES
 from mbmf.task import make_task
+
+
+@pytest.fixture(scope="module")
+def small_sparse():
+    task = make_task("point-mass")
+    model = GPDynamics(max_points=150, restarts=0, max_iters=20, inducing=20)
+    model.fit(collect(task, 150), np.random.default_rng(0))
+    return task, model
+
+
+def test_extended_precision_posterior_is_gpys_predictive(small_sparse):
+    task, model = small_sparse
+    rng = np.random.default_rng(1)
+    S = rng.normal(size=(50, task.state_dim)) * 2.0
+    A = rng.uniform(-1, 1, size=(50, task.action_dim))
+    mean, var = ExtendedPrecisionPosterior(model).predict_gpy(S, A)
+    mean_gpy, var_gpy = model.predict_gpy(S, A)
+    assert mean.dtype == var.dtype == np.float64
+    np.testing.assert_allclose(mean, mean_gpy, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(var, var_gpy, rtol=1e-6)
+
+
+def test_bench_jl_reports_stages_round_off_and_the_zeroing(small_sparse):
+    task, model = small_sparse
+    r = bench_jl(task, model, n_particles=4, batch=3, n_ref=2, gemm=50.0)
+    assert list(r["stages_ms"]) == [*PREDICT_STAGES, "outside the GPs"]
+    assert sum(r["stages_ms"].values()) == pytest.approx(r["stages_total_ms"])
+    assert min(r["stages_ms"].values()) >= 0.0
+    assert r["flush_identical"] and r["box_flush_identical"]
+    for key in ("max_rel_diff", "gpy_vs_extended_precision", "fast_vs_extended_precision"):
+        assert 0.0 <= r[key] < 1e-4
+    assert r["longdouble_eps"] == float(np.finfo(np.longdouble).eps)
 
 
 def test_bench_refit_compares_both_fits_on_the_same_data():
@@ -64,3 +98,16 @@ def test_committed_tables_are_rendered_from_the_committed_json():
             "arm-push",
         }
     )
+
+
+def test_bench_iterations_without_zeroing_gives_the_same_trial():
+    from mbmf.bench import bench_iterations
+
+    t = bench_iterations("point-mass", 1, preset="fast", unzeroed=True)
+    assert list(t) == ["mbmf", "mbmf, no zeroing", "mb"]
+    assert t["mbmf, no zeroing"]["identical"] is True
+    for parts in t.values():
+        assert parts["total"] == pytest.approx(
+            sum(parts[k] for k in ("t_model", "t_surface", "t_acquisition", "t_rollout"))
+        )
+        assert parts["n_jl"] > 0
