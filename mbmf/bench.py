@@ -26,7 +26,7 @@ comparison alike:
   number of particles, with the fitted power law, for exact and sparse GPs, and the accuracy
   of the sparse model against the exact one.
 
-``--quick`` shrinks every size so the whole run takes about a minute.
+``--quick`` shrinks every size so the whole run takes about three minutes.
 """
 
 from __future__ import annotations
@@ -792,7 +792,7 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--quick", action="store_true", help="small sizes, about a minute")
+    parser.add_argument("--quick", action="store_true", help="small sizes, about three minutes")
     parser.add_argument("--json", type=Path, help="write the results to this JSON file")
     parser.add_argument("--markdown", type=Path, help="write the tables to this Markdown file")
     parser.add_argument("--from-json", type=Path, help="do not measure: render this JSON")
