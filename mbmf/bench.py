@@ -70,14 +70,16 @@ def _timeit(fn, min_time: float = 0.3, max_reps: int = 50) -> float:
 
 
 def _timeit_pair(fa, fb, min_time: float = 2.0, min_reps: int = 3, max_reps: int = 20):
-    """Best wall times of ``fa()`` and ``fb()`` called in turn (after one warm-up call each),
-    so that the noise of a shared machine falls on both alike."""
+    """Best wall times of ``fa()`` and ``fb()`` called in turn, the order swapped every
+    round (after one warm-up call each), so that the noise of a shared machine and any
+    advantage of going first or second fall on both alike."""
     fa(), fb()
+    fns = (fa, fb)
     best, total, reps = [np.inf, np.inf], 0.0, 0
     while reps < min_reps or (total < min_time and reps < max_reps):
-        for j, fn in enumerate((fa, fb)):
+        for j in (0, 1) if reps % 2 == 0 else (1, 0):
             t0 = time.perf_counter()
-            fn()
+            fns[j]()
             dt = time.perf_counter() - t0
             best[j], total = min(best[j], dt), total + dt
         reps += 1
@@ -147,7 +149,7 @@ def bench_jl(
         **_box_policies(task, fast, plain, batch),
         **stage_times(fast, thetas),
     }
-    if model.predictor.quadratic:
+    if model.predictor.quadratic and np.finfo(np.longdouble).eps < np.finfo(float).eps:
         exact = ExtendedPrecisionPosterior(model)
         hp = np.array([reference_model_cost(task, exact, noise, th)[0] for th in thetas[:n_ref]])
         out["gpy_vs_extended_precision"] = _max_rel(ref, hp)
@@ -170,14 +172,15 @@ def _box_policies(task: Task, fast: ModelCost, plain: ModelCost, batch: int) -> 
 
 
 def _max_rel(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.max(np.abs(a - b) / np.abs(b)))
+    return float(np.max(np.abs(a - b) / np.maximum(np.abs(b), np.finfo(float).tiny)))
 
 
-def stage_times(cost: ModelCost, thetas: np.ndarray, repeats: int = 3) -> dict:
+def stage_times(cost: ModelCost, thetas: np.ndarray, repeats: int = 5) -> dict:
     """Where ``J_L``'s time goes: the stages of
     :meth:`mbmf.models.gp.GPPredictor.predict` timed inside ``cost(thetas)``, in ms per
     policy, from the fastest of ``repeats`` calls; the rest (features, policy, sampling,
     running cost, normalisation) is ``"outside the GPs"``."""
+    cost(thetas)  # warm-up
     best = None
     for _ in range(repeats):
         stages: dict[str, float] = {}
@@ -206,7 +209,11 @@ class ExtendedPrecisionPosterior:
     the kernel is built from the exact differences ``z - x`` and both forms are summed in
     extended precision from the same float64 posterior, then rounded to float64: the value
     that both approximate. Offers ``predict_gpy`` so that
-    :func:`~mbmf.model_cost.reference_model_cost` can roll it out.
+    :func:`~mbmf.model_cost.reference_model_cost` can roll it out. Meaningful only where
+    ``numpy.longdouble`` is wider than float64 (x86-64: 64-bit mantissa); the benchmark
+    skips it elsewhere. After a numpy fit it evaluates the GPy models rebuilt from the
+    fitted hyperparameters (:attr:`~mbmf.models.gp.GPDynamics.models`), as
+    ``predict_gpy`` does.
     """
 
     def __init__(self, model: GPDynamics) -> None:
@@ -542,6 +549,11 @@ def run_benchmark(quick: bool = False, log=print) -> dict:
                     f"{r['box_jl_ms']:.2f} ms, without zeroing {r['box_jl_no_flush_ms']:.2f} ms, "
                     f"identical: {r['box_flush_identical']}"
                 )
+                if r["stages_total_ms"] > 1.1 * r["jl_fast_ms"]:
+                    log(
+                        f"  note: the stage timing ran {r['stages_total_ms'] / r['jl_fast_ms']:.2f}"
+                        "x slower than the timed J_L (a noisy patch of the machine)"
+                    )
                 if "gpy_vs_extended_precision" in r:
                     log(
                         f"  against extended precision: GPy {r['gpy_vs_extended_precision']:.1e}"

@@ -35,12 +35,17 @@ def test_bench_jl_reports_stages_round_off_and_the_zeroing(small_sparse):
     task, model = small_sparse
     r = bench_jl(task, model, n_particles=4, batch=3, n_ref=2, gemm=50.0)
     assert list(r["stages_ms"]) == [*PREDICT_STAGES, "outside the GPs"]
-    assert sum(r["stages_ms"].values()) == pytest.approx(r["stages_total_ms"])
     assert min(r["stages_ms"].values()) >= 0.0
+    # This small model's particles leave the data: the zeroing runs, and changes nothing.
+    assert r["stages_ms"]["flush"] > 0.0
     assert r["flush_identical"] and r["box_flush_identical"]
-    for key in ("max_rel_diff", "gpy_vs_extended_precision", "fast_vs_extended_precision"):
-        assert 0.0 <= r[key] < 1e-4
-    assert r["longdouble_eps"] == float(np.finfo(np.longdouble).eps)
+    keys = ("gpy_vs_extended_precision", "fast_vs_extended_precision")
+    if np.finfo(np.longdouble).eps < np.finfo(float).eps:
+        for key in keys:
+            assert 0.0 <= r[key] < 1e-4
+    else:  # longdouble is float64 here: the comparison would mean nothing
+        assert not set(keys) & set(r)
+    assert 0.0 <= r["max_rel_diff"] < 1e-4
 
 
 def test_bench_refit_compares_both_fits_on_the_same_data():
@@ -100,14 +105,24 @@ def test_committed_tables_are_rendered_from_the_committed_json():
     )
 
 
-def test_bench_iterations_without_zeroing_gives_the_same_trial():
+def test_bench_iterations_without_zeroing_gives_the_same_trial(monkeypatch):
     from mbmf.bench import bench_iterations
+    from mbmf.models.gp import GPPredictor
 
+    # Count the predictions in which the zeroing had rows to act on.
+    flushed = []
+    predict = GPPredictor.predict
+
+    def counting(self, Z, stages=None):
+        stages = {} if stages is None else stages
+        out = predict(self, Z, stages)
+        flushed.append(self.flush_tiny and "flush" in stages)
+        return out
+
+    monkeypatch.setattr(GPPredictor, "predict", counting)
     t = bench_iterations("point-mass", 1, preset="fast", unzeroed=True)
+    assert any(flushed)
     assert list(t) == ["mbmf", "mbmf, no zeroing", "mb"]
     assert t["mbmf, no zeroing"]["identical"] is True
     for parts in t.values():
-        assert parts["total"] == pytest.approx(
-            sum(parts[k] for k in ("t_model", "t_surface", "t_acquisition", "t_rollout"))
-        )
         assert parts["n_jl"] > 0

@@ -38,10 +38,11 @@ TINY_KERNEL = 1e-290
 """Kernel values below this are set to zero before the GEMMs of :meth:`GPPredictor.predict`.
 
 Particles far from every training input have kernel values that underflow into the
-subnormal range, and subnormal operands slow a GEMM down many times over. Zeroing them
-changes a GP's mean only where that mean is itself tiny (below about ``1e-280``) and no
-prediction of :class:`GPDynamics`: such terms are far under half an ulp of the sums they
-enter (stored trials re-run bit-identically, ``tests/test_stored_results.py``)."""
+subnormal range, and subnormal operands slow a GEMM down many times over. A zeroed term
+``k w`` is below ``1e-290 |w|`` (``|w|`` at most about 1e6 for these posteriors), so a GP's
+mean changes at most in bits below about ``1e-265`` and its variance (at least the noise)
+not at all; a prediction of :class:`GPDynamics` changes only if a next-state component is
+itself that small. Stored trials re-run bit-identically (``tests/test_stored_results.py``)."""
 
 PREDICT_STAGES = ("inputs", "log-kernel GEMM", "flush", "exp", "GEMM", "row sums", "assemble")
 """The stages :meth:`GPPredictor.predict` times when asked (``flush`` only where some
@@ -220,8 +221,9 @@ class GPPredictor:
             Kx = Zaug @ self.Xaug[i].T
             lap("log-kernel GEMM")
             # Rows far from every training input hold log-kernel values that underflow,
-            # where exp and the GEMM run many times slower: they are raised to
-            # _LOG_FLOOR, and after the exp every value below TINY_KERNEL is set to zero.
+            # where exp and the GEMM run many times slower. If any row of the block may,
+            # the whole block is raised to _LOG_FLOOR before the exp and every value below
+            # TINY_KERNEL set to zero after it.
             far = self.flush_tiny and bool(np.any(Zaug[:, -1] < self.far[i]))
             if far:
                 np.maximum(Kx, _LOG_FLOOR, out=Kx)
