@@ -55,8 +55,8 @@ def test_stored_mb_plus_mf_trial_reruns_identically_from_its_prefix(store):
 )
 def test_stored_model_based_trial_reruns_its_first_iterations_identically(store, method, F, preset):
     cfgs = [
-        c.replace(**preset_settings(preset))
-        for c in paper_configs("point-mass")
+        c
+        for c in paper_configs("point-mass", **preset_settings(preset))
         if c.method == method and c.F == F
     ]
     cfg = next((c for c in cfgs if store.has(c)), None)

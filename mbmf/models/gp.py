@@ -51,8 +51,8 @@ kernel values are tiny)."""
 _LOG_FLOOR = -700.0
 """Log-kernel values are raised to this before the exp where some are below
 ``log(TINY_KERNEL)``: ``exp(-700)`` is a normal number below :data:`TINY_KERNEL` (zeroed
-after the exp), whereas the exp of arguments whose result underflows runs about 15 times
-slower (measured by ``mbmf.bench``)."""
+after the exp), whereas numpy's exp of arguments whose result underflows takes a slow path
+many times slower than its vectorised one."""
 
 
 def farthest_point_subset(Z: np.ndarray, m: int, keep_last: int = 0) -> np.ndarray:
