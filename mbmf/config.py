@@ -27,7 +27,17 @@ LABEL_PATTERN = re.compile(r"^(MF|MB|MB\+MF|MBMF)(?: \(([KF])=(\d+)\))?$")
 method, ``"K"`` or ``"F"``, and its value."""
 
 
-KEYED_IF_CHANGED = ("surface_lengthscale_prior", "gp_fit")
+KEYED_IF_CHANGED = (
+    "surface_lengthscale_prior",
+    "gp_fit",
+    "model",
+    "gp_refit",
+    "gp_mean",
+    "surface_bounds",
+    "surface_warp",
+    "acquisition",
+    "polish",
+)
 """Fields added after results were first stored: they enter a trial's store key
 (:func:`mbmf.results.config_key`) only when they differ from their default, so the trials
 stored before a field existed keep their keys (they ran with its default)."""
@@ -106,6 +116,30 @@ class Config:
     """1: the response surface's hyperparameters are MAP with a dimension-scaled log-normal
     prior on the lengthscale (the default, for every BO method alike); 0: plain ML-II, as
     the paper's text says (see docs/method.md)."""
+    model: str = "gp"
+    """Dynamics model ``f_L`` (Remark 2): ``"gp"`` (learned GPs, :class:`mbmf.models.GPDynamics`)
+    or the name of a registered model (``mbmf.models.model_names()``, e.g. the simulator
+    models of the model-bias study). Part of the store key when not ``"gp"``."""
+    gp_refit: str = "warm"
+    """How later dynamics fits start: ``"warm"`` (only from the previous hyperparameters, the
+    0.1 behaviour) or ``"best"`` (GPy's default start, the previous hyperparameters and fresh
+    random restarts, the best kept: never worse than a fresh fit)."""
+    gp_mean: str = "zero"
+    """Prior mean of the dynamics GPs: ``"zero"`` or ``"linear"`` (a least-squares linear map
+    of ``(s, a)`` to the state change; the GPs model what it leaves)."""
+    surface_bounds: str = "legacy"
+    """Hyperparameter bounds of the response surface: ``"legacy"`` (the 0.1 bounds) or
+    ``"standard"`` (bounds for standardised costs on the unit cube, docs/method.md)."""
+    surface_warp: str = "none"
+    """Output warping of the response surface: ``"none"`` or ``"log"`` (the surface models
+    ``log J``, prior ``log J_L``: costs stay positive)."""
+    acquisition: str = "ei"
+    """``"ei"`` (expected improvement in plain floating point, the 0.1 behaviour) or
+    ``"logei"`` (log expected improvement, stable in the tails; a flat acquisition falls
+    back to the posterior mean's minimiser, logged)."""
+    polish: int = 0
+    """Evaluations of local polishing after DIRECT in every policy search (the acquisition
+    and MB's ``argmin J_L``); 0: DIRECT alone."""
     seed: int = 0
     """Trial seed: fixes the initial policies, the common random numbers and all restarts."""
 
@@ -141,6 +175,18 @@ class Config:
         if self.surface_lengthscale_prior not in (0, 1):
             raise ConfigError(
                 f"surface_lengthscale_prior must be 0 or 1; got {self.surface_lengthscale_prior}"
+            )
+        _one_of(self, "gp_refit", ("warm", "best"))
+        _one_of(self, "gp_mean", ("zero", "linear"))
+        _one_of(self, "surface_bounds", ("legacy", "standard"))
+        _one_of(self, "surface_warp", ("none", "log"))
+        _one_of(self, "acquisition", ("ei", "logei"))
+        _at_least(self, "polish", 0)
+        from mbmf.models.registry import model_names
+
+        if self.model not in model_names():
+            raise ConfigError(
+                f"model must be one of {', '.join(model_names())}; got {self.model!r}"
             )
         _at_least(self, "seed", 0)
         _at_least(self, "F", 1)
@@ -179,6 +225,12 @@ class Config:
     def replace(self, **changes) -> Config:
         """A copy with some fields changed (validated again)."""
         return Config(**{**self.to_dict(), **changes})
+
+
+def _one_of(cfg: Config, name: str, allowed: tuple[str, ...]) -> None:
+    value = getattr(cfg, name)
+    if value not in allowed:
+        raise ConfigError(f"{name} must be one of {', '.join(allowed)}; got {value!r}")
 
 
 def _at_least(cfg: Config, name: str, low: int) -> None:

@@ -187,7 +187,9 @@ def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> T
     method, F, K = config.method, config.F, config.K
     lo, hi = task.theta_low, task.theta_high
     if model_factory is None:
-        model_factory = dynamics_model
+        from mbmf.models import make_model
+
+        model_factory = make_model
     result = TrialResult(config=config)
     D1: list[Transitions] = []  # dynamics data (s_k, a_k, s_{k+1})
     D2_theta: list[np.ndarray] = []  # response-surface data (theta, J(theta))

@@ -126,7 +126,21 @@ def test_slugs_of_every_method(tmp_path):
     assert store.path(cfgs[2]).name.startswith("012-")
 
 
+_OTHER_CHOICE = {
+    "gp_fit": "numpy",
+    "model": "key-test-model",
+    "gp_refit": "best",
+    "gp_mean": "linear",
+    "surface_bounds": "standard",
+    "surface_warp": "log",
+    "acquisition": "logei",
+}
+
+
 def test_key_depends_on_every_field_and_the_version():
+    from mbmf.models import register_model
+
+    register_model("key-test-model", lambda cfg: None)
     bases = [
         Config(task="point-mass", method="mbmf", F=5, seed=0),
         Config(task="point-mass", method="mb+mf", K=5, seed=0),
@@ -137,8 +151,8 @@ def test_key_depends_on_every_field_and_the_version():
             value = getattr(base, f.name)
             if f.name == "surface_lengthscale_prior":
                 variants.append(base.replace(**{f.name: 1 - value}))  # 0 or 1
-            elif f.name == "gp_fit":
-                variants.append(base.replace(gp_fit="numpy"))
+            elif f.name in _OTHER_CHOICE:
+                variants.append(base.replace(**{f.name: _OTHER_CHOICE[f.name]}))
             elif isinstance(value, int):
                 variants.append(base.replace(**{f.name: value + 1}))
     distinct = {canonical_json(c.to_dict()): c for c in variants}

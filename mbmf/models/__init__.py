@@ -6,5 +6,13 @@ Every model implements :class:`~mbmf.models.base.DynamicsModel`; the default is
 
 from mbmf.models.base import DynamicsModel, FitInfo
 from mbmf.models.gp import GPDynamics
+from mbmf.models.registry import make_model, model_names, register_model
 
-__all__ = ["DynamicsModel", "FitInfo", "GPDynamics"]
+__all__ = [
+    "DynamicsModel",
+    "FitInfo",
+    "GPDynamics",
+    "make_model",
+    "model_names",
+    "register_model",
+]
