@@ -359,7 +359,14 @@ def _optimal_policies(store) -> list[dict]:
 
 def _reproduce(args) -> int:
     from mbmf.config import preset_settings
-    from mbmf.experiments import PAPER, PAPER_TRIALS, optimal_policy, paper_configs, run_sweep
+    from mbmf.experiments import (
+        PAPER,
+        PAPER_TRIALS,
+        optimal_policy,
+        paper_configs,
+        reference_configs,
+        run_sweep,
+    )
     from mbmf.paths import notebooks_dir
 
     settings = preset_settings(args.preset)
@@ -379,6 +386,8 @@ def _reproduce(args) -> int:
             missing = store.missing(configs)
             named = "paper set" if args.preset == "paper" else f"paper set ({args.preset} preset)"
             print(f"{named}: {len(configs) - len(missing)}/{len(configs)} trials stored")
+            # Random search, the tables' reference row: seconds for all of it.
+            configs += [c for task in PAPER for c in reference_configs(task, **settings)]
             run_sweep(
                 configs, store, jobs=args.jobs, scheduler=client, progress=not args.no_progress
             )

@@ -20,9 +20,11 @@ __all__ = [
     "preset_settings",
 ]
 
-METHODS = ("mf", "mb", "mb+mf", "mbmf")
-"""The methods of the paper (Section 6.1, "Baselines details")."""
-LABEL_PATTERN = re.compile(r"^(MF|MB|MB\+MF|MBMF)(?: \(([KF])=(\d+)\))?$")
+METHODS = ("mf", "mb", "mb+mf", "mbmf", "random")
+"""The methods of the paper (Section 6.1, "Baselines details"), and random search: the best
+of as many executions of ``theta ~ N(0, I)`` in the box (the reference of every table: it
+shows how much a method learns)."""
+LABEL_PATTERN = re.compile(r"^(MF|MB|MB\+MF|MBMF|Random)(?: \(([KF])=(\d+)\))?$")
 """The form of :attr:`Config.label` (``"MF"``, ``"MB+MF (K=5)"``, ``"MBMF (F=10)"``): groups
 method, ``"K"`` or ``"F"``, and its value."""
 
@@ -79,8 +81,9 @@ class Config:
     """Registered task name (``mbmf.task_names()``)."""
     method: str = "mbmf"
     """``"mf"`` (BO, constant prior), ``"mb"`` (model-based policy search), ``"mb+mf"``
-    (MB for ``K`` iterations, then BO on every cost seen) or ``"mbmf"`` (BO with the
-    model-based prior mean, Algorithm 1)."""
+    (MB for ``K`` iterations, then BO on every cost seen), ``"mbmf"`` (BO with the
+    model-based prior mean, Algorithm 1) or ``"random"`` (random search: every iteration
+    runs a fresh ``theta ~ N(0, I)`` clipped to the box; the reference, not a learner)."""
     F: int = 1
     """MBMF: refit the dynamics model and redefine ``J_L`` every ``F`` iterations."""
     K: int = 0
@@ -211,6 +214,8 @@ class Config:
             return f"MBMF (F={self.F})"
         if self.method == "mb+mf":
             return f"MB+MF (K={self.K})"
+        if self.method == "random":
+            return "Random"
         return self.method.upper()
 
     @property

@@ -41,6 +41,7 @@ __all__ = [
     "paired_curves",
     "paired_differences",
     "paper_configs",
+    "reference_configs",
     "prefix_config",
     "run_sweep",
     "setting_differences",
@@ -115,6 +116,23 @@ def paper_configs(
     return [
         Config(task=task, method=m, seed=seed, **extra, **settings)
         for m, extra in methods
+        for seed in range(seed_start, seed_start + trials)
+    ]
+
+
+def reference_configs(
+    task: str, trials: int = PAPER_TRIALS, *, seed_start: int = 0, **settings
+) -> list[Config]:
+    """Random search on ``task`` with the paper's iteration count, ``trials`` seeds: the
+    reference row of Tables 1-2 (the best of as many executions of ``theta ~ N(0, I)`` as
+    the methods get; a trial shares its initial policies with the methods of its seed)."""
+    if task not in PAPER:
+        raise ConfigError(f"task must be one of {', '.join(PAPER)} for the paper set; got {task!r}")
+    if trials < 1:
+        raise ConfigError(f"trials must be at least 1; got {trials}")
+    settings = {"iterations": PAPER[task].iterations, **settings}
+    return [
+        Config(task=task, method="random", seed=seed, **settings)
         for seed in range(seed_start, seed_start + trials)
     ]
 

@@ -46,7 +46,7 @@ __all__ = ["IterationRecord", "TrialResult", "dynamics_model", "run_trial", "run
 log = logging.getLogger(__name__)
 
 # Random streams, each derived from (trial entropy, stream, iteration).
-_INIT, _NOISE, _MODEL, _SURFACE = range(4)
+_INIT, _NOISE, _MODEL, _SURFACE, _RANDOM = range(5)
 
 
 @dataclass(frozen=True)
@@ -57,7 +57,7 @@ class IterationRecord:
     """0 for the initial policies, then 1 .. ``iterations``."""
     phase: str
     """``"init"``, ``"mb"`` (policy from ``argmin J_L``), ``"bo"`` (EI, constant prior) or
-    ``"mbmf"`` (EI, model prior)."""
+    ``"mbmf"`` (EI, model prior) or ``"random"`` (random search)."""
     theta: tuple[float, ...]
     """The policy parameters that were run."""
     cost: float
@@ -286,7 +286,10 @@ def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> T
             continue
         t_surface = t_acq = 0.0
         n_before = J_L.n_evaluations if J_L is not None else 0
-        if phase == "mb":
+        if phase == "random":
+            # Random search (the tables' reference): a fresh theta ~ N(0, I) in the box.
+            theta_new = task.sample_theta(streams(_RANDOM, it), 1)[0]
+        elif phase == "mb":
             # MB: the policy that minimises the model-based cost, found by DIRECT.
             t0 = time.perf_counter()
             res = minimize(J_L, lo, hi, maxfun=config.direct_maxfun, vol_tol=0.0, batch=batched)
@@ -363,8 +366,8 @@ def _penalised(costs: list[float]) -> np.ndarray:
 def _phase(method: str, it: int, K: int) -> str:
     if method == "mb" or (method == "mb+mf" and it <= K):
         return "mb"
-    if method == "mbmf":
-        return "mbmf"
+    if method in ("mbmf", "random"):
+        return method
     return "bo"
 
 

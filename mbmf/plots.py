@@ -146,8 +146,8 @@ def sweep_labels(task: str, over: str) -> list[str]:
 
 
 FIGURE_LABELS: dict[str, list[str]] = {
-    "fig1": ["MF", "MB", "MB+MF (K=5)", "MBMF (F=10)"],
-    "fig3": ["MBMF (F=1)", "MB+MF (K=15)", "MB", "MF"],
+    "fig1": ["MF", "MB", "MB+MF (K=5)", "MBMF (F=10)", "Random"],
+    "fig3": ["MBMF (F=1)", "MB+MF (K=15)", "MB", "MF", "Random"],
     "fig5": sweep_labels("point-mass", "K"),
     "fig6": sweep_labels("point-mass", "F"),
     "fig7": sweep_labels("arm-push", "K"),
@@ -162,6 +162,7 @@ _FAMILY_STYLE = {
     "mb": ("tab:green", "-", "Greens"),
     "mb+mf": ("tab:orange", ":", "Oranges"),
     "mbmf": ("tab:red", "-", "Reds"),
+    "random": ("0.45", "--", "Greys"),
 }
 _MARKERS = ("o", "s", "^", "D", "v", "P")
 
@@ -714,6 +715,7 @@ def claims(frame: pd.DataFrame, task: str) -> list[Claim]:
 
     Claims: for every task "MF is worst", "MB+MF does not beat MB (for every K)", "the best
     MBMF beats every baseline", "the best MBMF has a smaller spread than every baseline";
+    random search (the tables' reference row) takes part in none of them;
     point mass also "every F is at least as good as the best baseline"; arm also "a large F
     (F=<largest F>) lags MB". A claim whose configurations have no results does not hold.
 
@@ -721,7 +723,7 @@ def claims(frame: pd.DataFrame, task: str) -> list[Claim]:
         :class:`Claim` tuples ``(claim, holds, evidence)``; evidence numbers are rounded to
         2 decimals, so the text is deterministic.
     """
-    stats = _final_stats(frame, task)
+    stats = _final_stats(frame[frame["method"] != "random"], task)  # the paper's methods
     out = [
         _mf_is_worst(stats),
         _mbmf_k_does_not_beat_mb(stats),

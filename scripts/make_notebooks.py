@@ -102,14 +102,14 @@ LEARNING_CURVES = [  # figure, title, what the paper's figure shows, labels, pap
         "fig1",
         "Figure 1: point mass, learning curves",
         "MF, MB, MB+MF (K) and MBMF (F), as the paper's Fig. 1 (Section 6.2).",
-        '["MF", "MB", f"MB+MF (K={p[\'K\']})", f"MBMF (F={p[\'F\']})"]',
+        '["MF", "MB", f"MB+MF (K={p[\'K\']})", f"MBMF (F={p[\'F\']})", "Random"]',
         "-p F 5",
     ),
     (
         "fig3",
         "Figure 3: arm push, learning curves",
         "MBMF (F), MB+MF (K), MB and MF, as the paper's Fig. 3 (Section 6.3; 20 iterations).",
-        '[f"MBMF (F={p[\'F\']})", f"MB+MF (K={p[\'K\']})", "MB", "MF"]',
+        '[f"MBMF (F={p[\'F\']})", f"MB+MF (K={p[\'K\']})", "MB", "MF", "Random"]',
         "-p F 10",
     ),
 ]
@@ -264,7 +264,8 @@ def notebooks(trials: int) -> dict[str, list]:
                 'spec = PAPER[p["task"]]\n'
                 'labels = ["MF", "MB"]\n'
                 'labels += [f"MB+MF (K={k})" for k in spec.K if k < p["iterations"]]\n'
-                'labels += [f"MBMF (F={f})" for f in spec.F]'
+                'labels += [f"MBMF (F={f})" for f in spec.F]\n'
+                'labels += ["Random"]  # random search: the reference row'
             ),
             _load(_results_call('p["task"]', 'p["trials"]')),
             new_code_cell("print(notebook.describe(frame))"),

@@ -191,6 +191,7 @@ def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypat
     # A miniature paper set, so that the whole command runs in seconds.
     tiny = dict(n_init=2, n_particles=4, direct_maxfun=40, gp_max_points=50, gp_restarts=0)
     real_configs, real_optimal = experiments.paper_configs, experiments.optimal_policy
+    real_reference = experiments.reference_configs
     monkeypatch.setattr(
         experiments, "PAPER", {"point-mass": PaperSet(iterations=2, K=(1,), F=(1,))}
     )
@@ -200,6 +201,11 @@ def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypat
         lambda task, trials=1, **preset: real_configs(
             task, 1, surface_restarts=0, **{**preset, **tiny}
         ),
+    )
+    monkeypatch.setattr(
+        experiments,
+        "reference_configs",
+        lambda task, trials=1, **preset: real_reference(task, 1, **{**preset, **tiny}),
     )
     monkeypatch.setattr(
         experiments,
@@ -214,7 +220,9 @@ def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypat
     assert main(args) == 0
     out = capsys.readouterr().out
     assert "paper set: 0/4 trials stored" in out and "no notebooks" in out
-    assert len(ResultStore(results).configs()) == 4
+    stored = ResultStore(results).configs()
+    assert len(stored) == 5  # the paper set and random search, the reference
+    assert sorted(c.method for c in stored) == ["mb", "mb+mf", "mbmf", "mf", "random"]
     assert len(list((results / "optimal").iterdir())) == 1
     assert main(["status", "--results", str(results)]) == 0
     assert "optimal policies" in capsys.readouterr().out

@@ -109,6 +109,22 @@ def test_all_methods_start_from_the_same_initial_data():
     assert first["mf"] == first["mb"] == first["mbmf"]
 
 
+def test_random_search_draws_fresh_policies_from_the_initial_distribution():
+    cfg = Config(method="random", seed=5, iterations=12, n_init=2)
+    r = run_trial(cfg)
+    mf = run_trial(Config(method="mf", seed=5, **TINY))
+    assert [x.theta for x in r.records[:2]] == [x.theta for x in mf.records[:2]]
+    assert [x.phase for x in r.records] == ["init"] * 2 + ["random"] * 12
+    thetas = np.array([x.theta for x in r.records])
+    assert len({tuple(t) for t in thetas}) == len(thetas)  # no policy repeats
+    # theta ~ N(0, I) clipped to [-3, 3]: 14 x 8 draws with mean near 0 and std near 1.
+    assert abs(thetas.mean()) < 0.3 and 0.8 < thetas.std() < 1.2
+    assert np.all(np.isnan([x.model_cost for x in r.records]))
+    costs = [x.cost for x in r.records]
+    assert r.final_cost == min(costs) and r.config.label == "Random"
+    assert not r.config.uses_model
+
+
 def strip_times(result):
     """Records without the timings, as dicts (np.testing.assert_equal treats NaN == NaN)."""
     return [

@@ -17,7 +17,7 @@ from mbmf.envs.arm_push import REFERENCE_THETA as ARM_THETA
 from mbmf.loop import IterationRecord, TrialResult
 from mbmf.results import results_frame
 
-_METHODS = {"MF": ("mf", {}), "MB": ("mb", {})}
+_METHODS = {"MF": ("mf", {}), "MB": ("mb", {}), "Random": ("random", {})}
 
 
 def _config(task: str, label: str, seed: int) -> Config:
