@@ -135,10 +135,38 @@ class ModelCost:
     def _propagate(
         self, thetas: np.ndarray, keep: bool = False
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        """Propagate ``(B, d)`` policies x ``P`` particles through the model together."""
+        """Propagate ``(B, d)`` policies x ``P`` particles through the model together.
+
+        A model with ``rollout_costs(task, thetas, noise, return_states=...)`` (the
+        simulator models, :mod:`mbmf.models.simulator`) runs its own full-state rollouts;
+        every other model is sampled step by step through ``predict``.
+        """
+        B = thetas.shape[0]
+        self.n_evaluations += B
+        simulate = getattr(self.model, "rollout_costs", None)
+        if callable(simulate):
+            # A simulator model (mbmf.models.simulator): full-state rollouts of each policy
+            # from the start, where the learner's state need not be the simulator's.
+            out = simulate(self.task, thetas, self.noise, return_states=keep)
+            total, traj = out if keep else (out, None)
+        else:
+            total, traj = self._propagate_model(thetas, keep)
+        P = self.n_particles
+        mean = total.mean(1)
+        se = total.std(1, ddof=1) / np.sqrt(P) if P > 1 else np.zeros(B)
+        bad = ~np.isfinite(mean)
+        if np.any(bad):
+            log.warning("%d model rollouts diverged; scored as %g", bad.sum(), DIVERGED_COST)
+            mean[bad], se[bad] = DIVERGED_COST, 0.0
+        return mean, se, traj
+
+    def _propagate_model(
+        self, thetas: np.ndarray, keep: bool
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Particle costs ``(B, P)`` (and trajectories ``(B, P, T + 1, n)``) by per-step
+        sampling of the model's Gaussian predictive."""
         task = self.task
         B, P, n = thetas.shape[0], self.n_particles, task.state_dim
-        self.n_evaluations += B
         W = thetas.reshape(B, task.action_dim, -1)  # (B, m, p)
         S = np.broadcast_to(task.start_state, (B, P, n)).copy()
         total = np.zeros((B, P))
@@ -153,13 +181,7 @@ class ModelCost:
             total += task.running_cost(S)
             if keep:
                 traj.append(S.copy())
-        mean = total.mean(1)
-        se = total.std(1, ddof=1) / np.sqrt(P) if P > 1 else np.zeros(B)
-        bad = ~np.isfinite(mean)
-        if np.any(bad):
-            log.warning("%d model rollouts diverged; scored as %g", bad.sum(), DIVERGED_COST)
-            mean[bad], se[bad] = DIVERGED_COST, 0.0
-        return mean, se, (np.stack(traj, axis=2) if keep else None)
+        return total, (np.stack(traj, axis=2) if keep else None)
 
 
 def reference_model_cost(

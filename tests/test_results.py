@@ -128,7 +128,7 @@ def test_slugs_of_every_method(tmp_path):
 
 _OTHER_CHOICE = {
     "gp_fit": "numpy",
-    "model": "key-test-model",
+    "model": "oracle",
     "gp_refit": "best",
     "gp_mean": "linear",
     "surface_bounds": "standard",
@@ -138,9 +138,6 @@ _OTHER_CHOICE = {
 
 
 def test_key_depends_on_every_field_and_the_version():
-    from mbmf.models import register_model
-
-    register_model("key-test-model", lambda cfg: None)
     bases = [
         Config(task="point-mass", method="mbmf", F=5, seed=0),
         Config(task="point-mass", method="mb+mf", K=5, seed=0),
