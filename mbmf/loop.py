@@ -300,6 +300,8 @@ def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> T
                 prior=J_L if phase == "mbmf" else None,
                 restarts=config.surface_restarts,
                 lengthscale_prior=bool(config.surface_lengthscale_prior),
+                bounds=config.surface_bounds,
+                warp=config.surface_warp,
             )
             surface.fit(np.stack(D2_theta), _penalised(D2_cost), streams(_SURFACE, it))
             t_surface = time.perf_counter() - t0

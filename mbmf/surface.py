@@ -10,6 +10,17 @@ mean ``c`` and standard deviation ``s`` of the observed costs, ``y = (J - c) / s
 sees the original units, so the prior mean is handed to GPy in the same standardised units,
 ``m(u) = (J_L(theta(u)) - c) / s`` (using GPy's own ``normalizer`` instead would silently
 put the mean function in the wrong units).
+
+Two settings (``Config.surface_bounds``, ``Config.surface_warp``) apply to every method alike:
+
+* ``bounds="legacy"`` keeps the 0.1 hyperparameter bounds, fixed in the units of ``y``
+  (:attr:`ResponseSurface.LENGTHSCALE_BOUNDS` and friends), bit for bit.
+  ``bounds="standard"`` sets the bounds relative to the *residual* ``r = y - m(u)`` about the
+  prior mean (what the zero-mean GP actually models) and to the spacing of the data; see
+  :meth:`ResponseSurface.standard_bounds` for each bound and its reason.
+* ``warp="log"`` models ``z = log(J + eps)`` with prior mean ``log(J_L + eps)`` (costs are
+  sums of squared distances, ``J >= 0``), so the posterior in cost units is positive; see
+  :meth:`ResponseSurface.fit`.
 """
 
 from __future__ import annotations
@@ -75,11 +86,34 @@ class ResponseSurface:
         lengthscale_prior: MAP with a dimension-scaled log-normal prior on the lengthscale
             (in unit-cube coordinates) instead of plain ML-II. Used identically for MF and
             MBMF.
+        bounds: ``"legacy"`` (the 0.1 bounds, fixed in standardised-cost units) or
+            ``"standard"`` (relative to the residual about the prior and to the data
+            spacing, :meth:`standard_bounds`).
+        warp: ``"none"`` or ``"log"`` (model ``log(J + eps)``, prior ``log(J_L + eps)``).
+        prior_band: clip the prior mean (standardised, warped units) to
+            ``[min y - band, max y + band]``; ``None``: :attr:`STANDARD_PRIOR_BAND` with the
+            standard bounds, no clipping with the legacy ones; ``inf``: never clip.
     """
 
     LENGTHSCALE_BOUNDS = (0.02, 100.0)
     VARIANCE_BOUNDS = (1e-3, 1e2)
     NOISE_BOUNDS = (1e-6, 1.0)
+
+    # ---- "standard" bounds (see standard_bounds for the reasons)
+    RESIDUAL_FLOOR = 1e-2
+    """Floor of the residual second moment ``R2`` (units of the observed cost variance): a
+    prior is never trusted to better than a tenth of the observed cost spread."""
+    VARIANCE_REL = (0.05, 20.0)
+    NOISE_REL = (1e-4, 0.25)
+    LENGTHSCALE_SPACING = 0.5
+    LENGTHSCALE_MAX_PER_SQRT_D = 10.0
+    STANDARD_PRIOR_BAND = np.inf
+    """Prior clipping band of the standard setting (standardised units). Measured with
+    scripts/surface_check.py (seeds 100-102, n 5/10/20): a band of 1 raised the held-out
+    RMSE with the true prior (0.0 -> 1.0; 2.6 at n=5) and with J + 50 (11.7 -> 12.6) and
+    changed nothing elsewhere, so the standard setting does not clip."""
+    LOG_EPS_REL = 1e-3
+    """``eps`` of the log warp relative to the mean observed cost."""
 
     def __init__(
         self,
@@ -91,7 +125,14 @@ class ResponseSurface:
         restarts: int = 2,
         max_iters: int = 200,
         lengthscale_prior: bool = True,
+        bounds: str = "legacy",
+        warp: str = "none",
+        prior_band: float | None = None,
     ) -> None:
+        if bounds not in ("legacy", "standard"):
+            raise ValueError(f"bounds must be 'legacy' or 'standard'; got {bounds!r}")
+        if warp not in ("none", "log"):
+            raise ValueError(f"warp must be 'none' or 'log'; got {warp!r}")
         self.lengthscale_prior = lengthscale_prior
         self.lower = np.asarray(lower, dtype=float)
         self.upper = np.asarray(upper, dtype=float)
@@ -99,10 +140,20 @@ class ResponseSurface:
         self.ard = ard
         self.restarts = int(restarts)
         self.max_iters = int(max_iters)
+        self.bounds = bounds
+        self.warp = warp
+        if prior_band is None:
+            prior_band = self.STANDARD_PRIOR_BAND if bounds == "standard" else np.inf
+        self.prior_band = float(prior_band)
         self.gp: GPy.models.GPRegression | None = None
         self.offset = 0.0
         self.scale = 1.0
+        self.eps = 0.0
         self.y_best = np.inf
+        self.at_bounds: list[str] = []
+        """Names of the hyperparameters the last fit ended at a bound of."""
+        self.hyper_bounds: dict[str, tuple[float, float]] = {}
+        self._band = (-np.inf, np.inf)
         self._params: np.ndarray | None = None
 
     # ------------------------------------------------------------------ units
@@ -114,8 +165,71 @@ class ResponseSurface:
         """Unit-cube coordinates -> ``(B, d)`` policy parameters."""
         return self.lower + np.asarray(U, float) * (self.upper - self.lower)
 
+    def _warp(self, J: np.ndarray) -> np.ndarray:
+        if self.warp == "log":
+            return np.log(np.maximum(J, 0.0) + self.eps)
+        return J
+
     def _prior_unit(self, U: np.ndarray) -> np.ndarray:
-        return (np.asarray(self.prior(self.from_unit(U))) - self.offset) / self.scale
+        if self.warp == "none" and not np.isfinite(self.prior_band):
+            # The 0.1 expression, kept verbatim (bit-identical legacy numbers).
+            return (np.asarray(self.prior(self.from_unit(U))) - self.offset) / self.scale
+        J = np.asarray(self.prior(self.from_unit(U)), dtype=float)
+        m = (self._warp(J) - self.offset) / self.scale
+        return np.clip(m, *self._band)
+
+    # ------------------------------------------------------------------ bounds
+    def standard_bounds(
+        self, U: np.ndarray, residual: np.ndarray
+    ) -> dict[str, tuple[float, float]]:
+        """Hyperparameter bounds of ``bounds="standard"`` for inputs ``U`` (unit cube) and
+        the residual ``r = y - m(U)`` about the prior mean (standardised units).
+
+        * ``R2 = max(mean(r**2), RESIDUAL_FLOOR)`` is the scale the zero-mean GP models: for
+          a stationary GP ``E[r**2] = variance + noise``. For MF ``R2 = 1``; under a biased
+          prior it can be many times 1, which the legacy bounds (fixed in units of ``y``)
+          cannot reach, so the fit was trapped at them. The floor (0.01, a residual std of
+          a tenth of the observed cost spread) keeps the bounds finite for a perfect prior.
+        * signal variance in ``[0.05, 20] * R2``: ``mean(r**2)`` from ``n >= 3`` points is
+          within a factor ~5 of the truth at 95% (chi-square), plus room for correlation;
+          the lower bound keeps a posterior std of at least ``0.22 sqrt(R2)`` away from the
+          data, so the surface never degenerates to "the prior plus noise" while residuals
+          are large.
+        * noise variance in ``[1e-4, 0.25] * V`` with ``V = max(var(r), RESIDUAL_FLOOR)``,
+          the residual's variance about its own mean: white noise cannot explain a constant
+          offset of the prior (that is signal at a long lengthscale), so a biased prior must
+          not widen the noise range (measured: with ``R2`` here, a prior off by a constant
+          1e4 got a noise floor above the observed cost spread). The floor (noise std 1% of
+          the residual scale) keeps the GP from interpolating exactly (conditioning, contact
+          jumps) while allowing near-deterministic costs. The real system is deterministic, so
+          noise only stands for what a smooth kernel cannot follow (contact jumps); the cap
+          (noise std at most half the residual scale) keeps the surface from explaining the
+          residual as noise, "the prior plus noise" with an overconfident latent posterior
+          (scripts/surface_check.py: with a cap of 1 the MF surface put 2 sd around 74% of
+          held-out costs, with 0.25 around 90%, at the same error).
+        * lengthscale (unit cube) in ``[0.5 * s, 10 sqrt(d)]`` with ``s`` the median
+          nearest-neighbour distance of the data (never below the legacy 0.02; ``0.1
+          sqrt(d)`` with one point): a lengthscale far below the spacing makes every point
+          an isolated spike on the prior (the 0.05-0.09 collapse); at ``10 sqrt(d)`` the
+          kernel is flat over the cube's diagonal ``sqrt(d)``, longer is indistinguishable.
+        """
+        d = U.shape[1]
+        r2 = max(float(np.mean(residual**2)), self.RESIDUAL_FLOOR)
+        v = max(float(np.var(residual)), self.RESIDUAL_FLOOR)
+        if U.shape[0] >= 2:
+            D = np.sqrt(((U[:, None, :] - U[None, :, :]) ** 2).sum(-1))
+            np.fill_diagonal(D, np.inf)
+            spacing = float(np.median(D.min(1)))
+        else:
+            spacing = 0.2 * np.sqrt(d)
+        ell_hi = self.LENGTHSCALE_MAX_PER_SQRT_D * np.sqrt(d)
+        ell_lo = max(self.LENGTHSCALE_SPACING * spacing, self.LENGTHSCALE_BOUNDS[0])
+        ell_lo = min(ell_lo, ell_hi / 10)
+        return {
+            "variance": (self.VARIANCE_REL[0] * r2, self.VARIANCE_REL[1] * r2),
+            "lengthscale": (ell_lo, ell_hi),
+            "noise": (self.NOISE_REL[0] * v, self.NOISE_REL[1] * v),
+        }
 
     # ------------------------------------------------------------------ fitting
     def fit(self, thetas: np.ndarray, costs: np.ndarray, rng: np.random.Generator) -> None:
@@ -125,6 +239,16 @@ class ResponseSurface:
         the previous fit of this surface if refitted, and ``restarts`` random starts from
         ``rng``; the best value snapshot is kept. (The loop builds a new surface each
         iteration, for every method alike.)
+
+        With ``warp="log"`` the GP sees ``z = log(J + eps)``, standardised, with prior mean
+        ``log(J_L + eps)`` in the same units. ``eps = LOG_EPS_REL * mean(J)`` (a thousandth
+        of the cost scale) only keeps ``log`` finite for a cost of exactly 0; a monotone warp
+        keeps the ordering of improvements, so EI is computed in the warped space.
+
+        With ``bounds="standard"`` a fit that ends with a hyperparameter at a bound is
+        logged; if the best fit has *every* hyperparameter at a bound, the best fit with at
+        least one interior hyperparameter is kept instead when one exists (logged either
+        way).
         """
         thetas = np.atleast_2d(np.asarray(thetas, float))
         costs = np.asarray(costs, float).ravel()
@@ -132,15 +256,39 @@ class ResponseSurface:
             raise ValueError("need one cost per theta and at least one observation")
         if not np.all(np.isfinite(costs)):
             raise ValueError("costs fed to the response surface must be finite")
-        self.offset = float(costs.mean())
-        std = float(costs.std())
+        legacy = self.bounds == "legacy"
+        if self.warp == "log":
+            if np.any(costs < 0):
+                raise ValueError("the log warp needs costs >= 0")
+            cmean = float(costs.mean())
+            self.eps = self.LOG_EPS_REL * cmean if cmean > 0 else 1e-12
+            target = self._warp(costs)
+        else:
+            target = costs
+        self.offset = float(target.mean())
+        std = float(target.std())
         self.scale = std if std > 1e-12 else 1.0
-        Y = ((costs - self.offset) / self.scale)[:, None]
+        Y = ((target - self.offset) / self.scale)[:, None]
+        self._band = (float(Y.min()) - self.prior_band, float(Y.max()) + self.prior_band)
         U = self.to_unit(thetas)
         d = U.shape[1]
-        kern = GPy.kern.RBF(d, ARD=self.ard, lengthscale=np.sqrt(d))
+        if legacy:
+            hb = {
+                "variance": self.VARIANCE_BOUNDS,
+                "lengthscale": self.LENGTHSCALE_BOUNDS,
+                "noise": self.NOISE_BOUNDS,
+            }
+        else:
+            m_train = self._prior_unit(U) if self.prior is not None else np.zeros(len(Y))
+            hb = self.standard_bounds(U, Y[:, 0] - np.ravel(m_train))
+        self.hyper_bounds = hb
+        r2 = 1.0 if legacy else hb["variance"][0] / self.VARIANCE_REL[0]
+        v = 1.0 if legacy else hb["noise"][0] / self.NOISE_REL[0]
+        ell0 = np.sqrt(d) if legacy else float(np.clip(np.sqrt(d), *hb["lengthscale"]))
+        kern = GPy.kern.RBF(d, ARD=self.ard, lengthscale=ell0, variance=r2)
         mf = FixedMean(self._prior_unit, d) if self.prior is not None else None
-        gp = GPy.models.GPRegression(U, Y, kern, noise_var=1e-3, mean_function=mf)
+        noise0 = 1e-3 * v
+        gp = GPy.models.GPRegression(U, Y, kern, noise_var=noise0, mean_function=mf)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             if self.lengthscale_prior:
@@ -150,9 +298,9 @@ class ResponseSurface:
                 # (GPy's set_prior would otherwise replace them with a positivity constraint).
                 prior = GPy.priors.LogGaussian(np.sqrt(2.0) + 0.5 * np.log(d), np.sqrt(3.0))
                 gp.kern.lengthscale.set_prior(prior, warning=False)
-            gp.kern.lengthscale.constrain_bounded(*self.LENGTHSCALE_BOUNDS, warning=False)
-            gp.kern.variance.constrain_bounded(*self.VARIANCE_BOUNDS, warning=False)
-            gp.likelihood.variance.constrain_bounded(*self.NOISE_BOUNDS, warning=False)
+            gp.kern.lengthscale.constrain_bounded(*hb["lengthscale"], warning=False)
+            gp.kern.variance.constrain_bounded(*hb["variance"], warning=False)
+            gp.likelihood.variance.constrain_bounded(*hb["noise"], warning=False)
         n_ell = d if self.ard else 1
         starts = [gp.param_array.copy()]
         if self._params is not None and self._params.size == gp.param_array.size:
@@ -161,13 +309,14 @@ class ResponseSurface:
             starts.append(
                 np.concatenate(
                     [
-                        [np.exp(rng.uniform(np.log(0.1), np.log(10.0)))],
+                        [np.exp(rng.uniform(np.log(0.1), np.log(10.0))) * r2],
                         np.exp(rng.uniform(np.log(0.1), np.log(10.0), size=n_ell)),
-                        [np.exp(rng.uniform(np.log(1e-5), np.log(1e-1)))],
+                        [np.exp(rng.uniform(np.log(1e-5), np.log(1e-1))) * v],
                     ]
                 )
             )
         best, best_ll = None, -np.inf
+        interior, interior_ll = None, -np.inf
         for p in starts:
             try:
                 with np.errstate(all="ignore"), warnings.catch_warnings():
@@ -180,35 +329,101 @@ class ResponseSurface:
                 continue
             if np.isfinite(ll) and ll > best_ll:
                 best, best_ll = gp.param_array.copy(), ll
+            if (
+                not legacy
+                and np.isfinite(ll)
+                and ll > interior_ll
+                and len(self._at_bounds(gp.param_array, n_ell)) < 3
+            ):
+                interior, interior_ll = gp.param_array.copy(), ll
         if best is None:
             raise RuntimeError("response-surface fit failed from every start")
+        at = self._at_bounds(best, n_ell)
+        if not legacy and len(at) == 3:
+            if interior is not None:
+                log.warning(
+                    "response surface: the best fit (log posterior %.3f) has every "
+                    "hyperparameter at a bound; kept the best interior fit (%.3f)",
+                    best_ll,
+                    interior_ll,
+                )
+                best = interior
+                at = self._at_bounds(best, n_ell)
+            else:
+                log.warning(
+                    "response surface: every hyperparameter at a bound (%s) and no start "
+                    "ended inside; the fit is kept",
+                    ", ".join(at),
+                )
+        if at:
+            (log.debug if legacy else log.warning)(
+                "response surface (%d points): %s at a bound (%s)",
+                len(Y),
+                ", ".join(at),
+                self._describe(best, n_ell),
+            )
         gp[:] = best
         self.gp = gp
         self._params = best
+        self.at_bounds = at
         self.y_best = float(Y.min())
 
+    def _vectors(self, n_ell: int) -> tuple[np.ndarray, np.ndarray]:
+        hb = self.hyper_bounds
+        lo = np.r_[hb["variance"][0], np.full(n_ell, hb["lengthscale"][0]), hb["noise"][0]]
+        hi = np.r_[hb["variance"][1], np.full(n_ell, hb["lengthscale"][1]), hb["noise"][1]]
+        return lo, hi
+
+    def _at_bounds(self, p: np.ndarray, n_ell: int) -> list[str]:
+        """Names of the hyperparameters within 1% (in log) of a bound."""
+        lo, hi = self._vectors(n_ell)
+        p = np.asarray(p, float)
+        hit = (np.abs(np.log(p / lo)) < 0.01) | (np.abs(np.log(hi / p)) < 0.01)
+        names = []
+        if hit[0]:
+            names.append("variance")
+        if hit[1:-1].any():
+            names.append("lengthscale")
+        if hit[-1]:
+            names.append("noise")
+        return names
+
+    def _describe(self, p: np.ndarray, n_ell: int) -> str:
+        p = np.asarray(p, float)
+        hb = self.hyper_bounds
+        ell = p[1:-1]
+        return (
+            f"variance {p[0]:.3g} in [{hb['variance'][0]:.3g}, {hb['variance'][1]:.3g}], "
+            f"lengthscale {np.min(ell):.3g}-{np.max(ell):.3g} in "
+            f"[{hb['lengthscale'][0]:.3g}, {hb['lengthscale'][1]:.3g}], "
+            f"noise {p[-1]:.3g} in [{hb['noise'][0]:.3g}, {hb['noise'][1]:.3g}]"
+        )
+
     def _inside_bounds(self, p: np.ndarray, n_ell: int) -> np.ndarray:
-        lo = np.r_[
-            self.VARIANCE_BOUNDS[0],
-            np.full(n_ell, self.LENGTHSCALE_BOUNDS[0]),
-            self.NOISE_BOUNDS[0],
-        ]
-        hi = np.r_[
-            self.VARIANCE_BOUNDS[1],
-            np.full(n_ell, self.LENGTHSCALE_BOUNDS[1]),
-            self.NOISE_BOUNDS[1],
-        ]
+        lo, hi = self._vectors(n_ell)
         return np.clip(np.asarray(p, float), lo * 1.0001, hi * 0.9999)
 
     # --------------------------------------------------------------- prediction
     def predict_unit(self, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Posterior mean and std of the latent cost in standardised units: ``(B,)`` each."""
+        """Posterior mean and std of the latent (warped) cost in standardised units: ``(B,)``
+        each. This is the space the acquisition works in, with :attr:`y_best`."""
         if self.gp is None:
             raise RuntimeError("ResponseSurface.predict called before fit")
         mu, var = self.gp.predict_noiseless(np.atleast_2d(U))
         return mu[:, 0], np.sqrt(np.maximum(var[:, 0], 1e-18))
 
     def predict(self, thetas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Posterior mean and std of ``J(theta)`` in cost units: ``(B, d) -> (B,), (B,)``."""
+        """Posterior mean and std of ``J(theta)`` in cost units: ``(B, d) -> (B,), (B,)``.
+
+        With the log warp the posterior of ``log(J + eps)`` is Gaussian with mean ``m`` and
+        std ``s``; returned are its median ``exp(m) - eps`` (clipped at 0; the log-normal
+        mean ``exp(m + s**2/2)`` is dominated by the tail when ``s`` is large) and the half
+        width of its central 68% interval, ``exp(m) sinh(s)`` (``~ exp(m) s`` for small
+        ``s``, the delta method).
+        """
         mu, sd = self.predict_unit(self.to_unit(thetas))
+        if self.warp == "log":
+            m = self.offset + self.scale * mu
+            s = self.scale * sd
+            return np.maximum(np.exp(m) - self.eps, 0.0), np.exp(m) * np.sinh(s)
         return self.offset + self.scale * mu, self.scale * sd

@@ -116,3 +116,157 @@ def test_fit_rejects_nan_and_mismatched_data():
         s.fit(np.zeros((2, 2)), np.array([1.0]), np.random.default_rng(0))
     with pytest.raises(RuntimeError, match="before fit"):
         ResponseSurface(LO, HI).predict(np.zeros((1, 2)))
+
+
+# ------------------------------------------------- bounds and warp (Config.surface_bounds/_warp)
+def _fixed_data():
+    rng = np.random.default_rng(7)
+    X = rng.uniform(-3, 3, size=(8, 3))
+    y = (X**2).sum(1) + 20 + np.sin(3 * X[:, 0])
+    return X, y, rng.uniform(-3, 3, size=(4, 3))
+
+
+# Computed with the 0.1 implementation of ResponseSurface (commit 04ab2a5) on _fixed_data,
+# BLAS on one thread as conftest sets it.
+_LEGACY = {
+    "constant": (
+        [0.9467906122375432, 0.26217431848627015, 0.09743426893750859],
+        [27.61933578388407, 29.027332571715153, 27.10982835586682, 30.64618320758326],
+        [3.060262218326582, 4.05953440867691, 3.418718308223902, 2.588902190475515],
+    ),
+    "model": (
+        [0.8961766974540035, 0.5927589844777587, 0.0025253883372181917],
+        [28.14123141813814, 25.862477231476113, 28.707649961354573, 29.2502206292518],
+        [0.8327603470689479, 1.6311297177958235, 1.1222231403048977, 0.567594400276515],
+    ),
+}
+
+
+@pytest.mark.parametrize("kind", ["constant", "model"])
+@pytest.mark.parametrize("explicit", [False, True], ids=["defaults", "legacy-none"])
+def test_legacy_settings_give_exactly_the_old_numbers(kind, explicit):
+    X, y, Xt = _fixed_data()
+    prior = None if kind == "constant" else (lambda T: 0.5 * (T**2).sum(1) + 30)
+    kw = dict(bounds="legacy", warp="none") if explicit else {}
+    s = ResponseSurface(np.full(3, -3.0), np.full(3, 3.0), prior=prior, restarts=2, **kw)
+    s.fit(X, y, np.random.default_rng(3))
+    mu, sd = s.predict(Xt)
+    params, want_mu, want_sd = _LEGACY[kind]
+    np.testing.assert_array_equal(s.gp.param_array, params)
+    np.testing.assert_array_equal(mu, want_mu)
+    np.testing.assert_array_equal(sd, want_sd)
+    assert s.y_best == -1.67603496451054
+
+
+def _branin_data(n: int = 8):
+    rng = np.random.default_rng(0)
+    X = LO + rng.uniform(size=(n, 2)) * (HI - LO)
+    return X, branin(X)
+
+
+def test_standard_bounds_free_a_fit_the_legacy_bounds_trap():
+    # A prior far too pessimistic (a large constant bias): the residual about it is ~170
+    # standard deviations of the observed costs, beyond the legacy variance bound (100).
+    X, y = _branin_data()
+
+    def pessimistic(T):
+        return branin(T) + 1e4
+
+    at = {}
+    for bounds in ("legacy", "standard"):
+        s = ResponseSurface(LO, HI, prior=pessimistic, bounds=bounds, lengthscale_prior=False)
+        s.fit(X, y, np.random.default_rng(1))
+        at[bounds] = s.at_bounds
+        if bounds == "standard":
+            mu, _ = s.predict(X)
+    assert at["legacy"] == ["variance", "lengthscale", "noise"]
+    assert "variance" not in at["standard"] and len(at["standard"]) < 3
+    # The constant residual is learned: the surface reproduces the observed costs.
+    np.testing.assert_allclose(mu, y, rtol=1e-3, atol=0.5)
+
+
+def test_fit_with_every_hyperparameter_at_a_bound_is_logged_and_avoided(caplog):
+    # A perfect prior and plain ML-II: the likelihood sends every hyperparameter to a bound.
+    X, y = _branin_data()
+    s = ResponseSurface(LO, HI, prior=branin, bounds="standard", lengthscale_prior=False)
+    with caplog.at_level("WARNING", logger="mbmf.surface"):
+        s.fit(X, y, np.random.default_rng(1))
+    assert len(s.at_bounds) < 3 or "no start ended inside" in caplog.text
+    assert "at a bound" in caplog.text
+    # The surface is still the prior where it has no data.
+    mu, _ = s.predict(X)
+    np.testing.assert_allclose(mu, y, rtol=1e-6)
+
+
+def test_log_warp_posterior_mean_is_a_possible_cost():
+    # An optimistic, partly negative prior (a deep bump): without the warp the posterior mean
+    # goes below zero, an impossible cost; with it, it never does.
+    X, y = _branin_data()
+
+    def biased(T):
+        d2 = (((T - np.array([0.0, 12.0])) / 1.5) ** 2).sum(1)
+        return branin(T) - 60.0 * np.exp(-0.5 * d2)
+
+    Xt = LO + np.random.default_rng(5).uniform(size=(500, 2)) * (HI - LO)
+    plain = ResponseSurface(LO, HI, prior=biased, bounds="standard")
+    plain.fit(X, y, np.random.default_rng(1))
+    assert plain.predict(Xt)[0].min() < 0
+    for prior in (biased, None):
+        s = ResponseSurface(LO, HI, prior=prior, bounds="standard", warp="log")
+        s.fit(X, y, np.random.default_rng(1))
+        mu, sd = s.predict(Xt)
+        assert mu.min() >= 0 and np.all(sd > 0)
+        assert np.all(np.isfinite(mu)) and np.all(np.isfinite(sd))
+
+
+@pytest.mark.parametrize("with_prior", [False, True], ids=["constant", "model"])
+def test_log_warp_predict_returns_the_training_costs(with_prior):
+    X, _ = _branin_data()
+
+    def smooth(T):
+        return 5.0 + ((T - np.array([2.0, 7.0])) ** 2).sum(1) / 10
+
+    y = smooth(X)
+    prior = (lambda T: 2.0 * smooth(T) + 1.0) if with_prior else None
+    s = ResponseSurface(LO, HI, prior=prior, bounds="standard", warp="log")
+    s.fit(X, y, np.random.default_rng(1))
+    mu, sd = s.predict(X)
+    np.testing.assert_allclose(mu, y, rtol=1e-2)
+    assert np.all(sd < 0.05 * y)
+    # The acquisition's units are the standardised log costs.
+    z = (np.log(y + s.eps) - s.offset) / s.scale
+    assert s.y_best == pytest.approx(z.min())
+    mu_u, _ = s.predict_unit(s.to_unit(X))
+    np.testing.assert_allclose(mu_u, z, atol=0.05)
+
+
+def test_log_warp_rejects_negative_costs_and_bad_names():
+    with pytest.raises(ValueError, match="costs >= 0"):
+        ResponseSurface(LO, HI, warp="log").fit(
+            np.array([[0.0, 0.0], [1.0, 1.0]]), np.array([1.0, -1.0]), np.random.default_rng(0)
+        )
+    with pytest.raises(ValueError, match="bounds"):
+        ResponseSurface(LO, HI, bounds="tight")
+    with pytest.raises(ValueError, match="warp"):
+        ResponseSurface(LO, HI, warp="sqrt")
+
+
+def test_surface_settings_reach_the_surface_for_every_method(monkeypatch):
+    import mbmf.loop as loop_module
+    from mbmf.config import Config
+    from mbmf.loop import run_trial
+
+    seen = []
+    real = loop_module.ResponseSurface
+
+    def spy(*args, **kwargs):
+        seen.append((kwargs["prior"] is not None, kwargs["bounds"], kwargs["warp"]))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(loop_module, "ResponseSurface", spy)
+    tiny = dict(iterations=1, n_init=2, n_particles=4, direct_maxfun=40, gp_max_points=60)
+    tiny.update(gp_restarts=0, surface_restarts=0, surface_bounds="standard", surface_warp="log")
+    for method in ("mf", "mbmf"):
+        r = run_trial(Config(method=method, seed=6, **tiny))
+        assert np.all(np.isfinite([rec.cost for rec in r.records]))
+    assert seen == [(False, "standard", "log"), (True, "standard", "log")]
