@@ -30,6 +30,7 @@ from mbmf.config import Config
 from mbmf.direct import minimize
 from mbmf.model_cost import ModelCost, draw_common_noise
 from mbmf.models import DynamicsModel, GPDynamics
+from mbmf.policy_search import search
 from mbmf.surface import ResponseSurface
 from mbmf.task import (
     SimulationDivergedError,
@@ -46,7 +47,9 @@ __all__ = ["IterationRecord", "TrialResult", "dynamics_model", "run_trial", "run
 log = logging.getLogger(__name__)
 
 # Random streams, each derived from (trial entropy, stream, iteration).
-_INIT, _NOISE, _MODEL, _SURFACE = range(4)
+_INIT, _NOISE, _MODEL, _SURFACE, _POLISH = range(5)
+_N_STARTS = 3
+"""Best observed policies that the local polish of a policy search also starts from."""
 
 
 @dataclass(frozen=True)
@@ -289,7 +292,19 @@ def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> T
         if phase == "mb":
             # MB: the policy that minimises the model-based cost, found by DIRECT.
             t0 = time.perf_counter()
-            res = minimize(J_L, lo, hi, maxfun=config.direct_maxfun, vol_tol=0.0, batch=batched)
+            if config.polish > 0:  # DIRECT, then local polish (also from the best seen)
+                res = search(
+                    J_L,
+                    lo,
+                    hi,
+                    config.direct_maxfun,
+                    config.polish,
+                    starts=_best_thetas(D2_theta, D2_cost, _N_STARTS),
+                    batch=batched,
+                    rng=streams(_POLISH, it),
+                )
+            else:
+                res = minimize(J_L, lo, hi, maxfun=config.direct_maxfun, vol_tol=0.0, batch=batched)
             theta_new, t_acq = res.x, time.perf_counter() - t0
         else:
             # Line 7: the response surface on D2, prior mean J_L (MBMF) or constant (MF).
@@ -305,7 +320,18 @@ def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> T
             t_surface = time.perf_counter() - t0
             # Line 8: theta' = argmin of the acquisition (maximum expected improvement).
             t0 = time.perf_counter()
-            theta_new, _ = propose(surface, config.direct_maxfun, batch=batched)
+            if config.acquisition == "ei" and config.polish == 0:  # the 0.1 path
+                theta_new, _ = propose(surface, config.direct_maxfun, batch=batched)
+            else:
+                theta_new, _ = propose(
+                    surface,
+                    config.direct_maxfun,
+                    batch=batched,
+                    acquisition=config.acquisition,
+                    polish=config.polish,
+                    starts=_best_thetas(D2_theta, D2_cost, _N_STARTS),
+                    rng=streams(_POLISH, it),
+                )
             t_acq = time.perf_counter() - t0
         theta_new = np.clip(theta_new, lo, hi)
         jl, jl_se = (
@@ -358,6 +384,14 @@ def _penalised(costs: list[float]) -> np.ndarray:
             "every rollout so far diverged: no finite cost to fit the response surface to"
         )
     return np.where(finite, y, y[finite].max())
+
+
+def _best_thetas(thetas: list[np.ndarray], costs: list[float], n: int) -> np.ndarray:
+    """The ``n`` observed policies of lowest finite cost, best first: ``(<= n, d)``."""
+    y = np.asarray(costs, dtype=float)
+    order = [i for i in np.argsort(np.where(np.isfinite(y), y, np.inf), kind="stable")]
+    keep = [i for i in order if np.isfinite(y[i])][:n]
+    return np.stack([thetas[i] for i in keep]) if keep else np.empty((0, len(thetas[0])))
 
 
 def _phase(method: str, it: int, K: int) -> str:
