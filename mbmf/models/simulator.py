@@ -113,6 +113,10 @@ class SimulatorDynamics:
         self._data: list[mujoco.MjData] = []
 
     # ------------------------------------------------------------ DynamicsModel
+    learns = False
+    """The model does not change with the data: the loop keeps its ``J_L`` (and cache)
+    across refits."""
+
     def fit(self, data: Transitions, rng: np.random.Generator) -> FitInfo:
         """Nothing to learn: returns ``FitInfo(len(data), nan)``."""
         return FitInfo(n_points=len(data), log_likelihood=float("nan"))
