@@ -48,6 +48,12 @@ stored before a field existed keep their keys (they ran with its default)."""
 PRESETS: dict[str, dict[str, int | str]] = {
     "paper": {},
     "fast": {"gp_fit": "numpy", "n_particles": 8, "direct_maxfun": 200},
+    "revised": {
+        "gp_refit": "best",
+        "surface_bounds": "standard",
+        "acquisition": "logei",
+        "polish": 1000,
+    },
 }
 """Named sets of :class:`Config` settings, applied to every method alike.
 
@@ -55,7 +61,10 @@ PRESETS: dict[str, dict[str, int | str]] = {
 GPs in numpy, uses 8 particles for ``J_L`` instead of 20 (their Monte-Carlo error stays
 well below the model's bias, docs/performance.md) and a DIRECT budget of 200 instead of
 500: the whole paper in under an hour on two cores, compared with ``"paper"`` seed by seed
-in ``notebooks/presets.ipynb``."""
+in ``notebooks/presets.ipynb``. ``"revised"`` is the model-based half made right (chosen on
+the design seeds, docs/method.md): dynamics refits never worse than a fresh fit, response-
+surface bounds for standardised residuals, log expected improvement with a logged fallback
+when it is flat, and DIRECT followed by local polishing in every policy search."""
 
 
 class ConfigError(ValueError):
@@ -202,6 +211,7 @@ class Config:
             raise ConfigError(
                 f"K must be smaller than iterations ({self.iterations}) for mb+mf; got {self.K}"
             )
+        _normalise_unused(self)
         if method != "mbmf":
             object.__setattr__(self, "F", 1)
         if method != "mb+mf":
@@ -230,6 +240,33 @@ class Config:
     def replace(self, **changes) -> Config:
         """A copy with some fields changed (validated again)."""
         return Config(**{**self.to_dict(), **changes})
+
+
+_GP_FIELDS = ("gp_max_points", "gp_inducing", "gp_restarts", "gp_fit")
+"""Settings of the learned GP model (stored with their defaults when no GP is learned)."""
+_NEW_GP_FIELDS = ("gp_refit", "gp_mean")
+_SEARCH_FIELDS = ("surface_bounds", "surface_warp", "acquisition", "polish")
+
+
+def _normalise_unused(cfg: Config) -> None:
+    """Set the fields a trial does not use to their defaults, so that equal trials have equal
+    store keys: the GP settings where no GP is learned (a simulator model; MF and random
+    search), the model where none is used, the search settings of random search. Only
+    fields that no stored trial of version 0.1 varied are normalised where that would
+    change an existing key (the GP fields of MF stay as given)."""
+    defaults = {f.name: f.default for f in fields(cfg)}
+    uses_model = cfg.method in ("mb", "mb+mf", "mbmf")
+    unused: list[str] = []
+    if not uses_model or cfg.model != "gp":
+        unused += _NEW_GP_FIELDS
+    if uses_model and cfg.model != "gp":
+        unused += _GP_FIELDS
+    if not uses_model:
+        unused.append("model")
+    if cfg.method == "random":
+        unused += _SEARCH_FIELDS
+    for name in unused:
+        object.__setattr__(cfg, name, defaults[name])
 
 
 def _one_of(cfg: Config, name: str, allowed: tuple[str, ...]) -> None:

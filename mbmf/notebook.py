@@ -127,7 +127,8 @@ def check(**params) -> dict:
     Known names: ``task`` (one of the paper's tasks), ``preset`` and ``compare`` (names of
     :data:`mbmf.config.PRESETS`), ``jobs`` (a positive integer or -1),
     the integers of ``_INTEGERS`` (``trials``, ``iterations``, ``seed``, ``F``, ``K``,
-    ``n_frames``, ``budget``, ...) and the lists ``Fs``, ``Ks`` and ``seeds`` of them.
+    ``n_frames``, ``budget``, ...) and the lists ``Fs``, ``Ks`` and ``seeds`` of them;
+    ``models``, a list of registered dynamics-model names (``mbmf.models.model_names()``).
     ``K`` (and every entry of ``Ks``) must also be below ``iterations`` when both are given.
 
     Raises:
@@ -155,6 +156,21 @@ def check(**params) -> dict:
                     f"parameter task must be one of {', '.join(map(repr, PAPER))}; got {value!r}"
                 )
             out[name] = value
+        elif name == "models":
+            from mbmf.models import model_names
+
+            if isinstance(value, str) or not isinstance(value, Sequence) or len(value) == 0:
+                raise ParameterError(
+                    f"parameter models must be a non-empty list of model names; got {value!r} "
+                    "(papermill takes a list as YAML: -y 'models: [oracle, gp]')"
+                )
+            for i, v in enumerate(value):
+                if v not in model_names():
+                    raise ParameterError(
+                        f"parameter models[{i}] must be one of {', '.join(model_names())}; "
+                        f"got {v!r}"
+                    )
+            out[name] = tuple(value)
         elif name == "jobs":
             if value == -1 and not isinstance(value, bool):
                 out[name] = -1
@@ -291,6 +307,7 @@ FIGURES: dict[str, dict] = {
     "table1": {"preset": "paper", "task": "point-mass", "iterations": 25, "seed": 0},
     "table2": {"preset": "paper", "task": "arm-push", "iterations": 20, "seed": 0},
     "presets": {"compare": "fast", "seed": 0},
+    "bias": {"preset": "revised", "tasks": ("point-mass", "arm-push"), "seed": 100},
 }
 """The paper's settings of each figure (besides the number of trials)."""
 

@@ -121,8 +121,8 @@ SWEEPS = [  # figure, title, the swept parameter
 ]
 
 
-def notebooks(trials: int) -> dict[str, list]:
-    t = str(trials)
+def notebooks(trials: int, bias_trials: int = 10) -> dict[str, list]:
+    t, t_bias = str(trials), str(bias_trials)
     nbs = {}
     for fig, title, shows, labels, example in LEARNING_CURVES:
         nbs[fig] = curves(
@@ -395,6 +395,62 @@ def notebooks(trials: int) -> dict[str, list]:
             '    for claim in plots.claims(frames[p["compare"]], task):\n'
             '        verdict = "holds" if claim.holds else "does NOT hold"\n'
             '        print(f"  {claim.claim}: {verdict} ({claim.evidence})")'
+        ),
+    ]
+    nbs["bias"] = [
+        new_markdown_cell(
+            "# When does a model-based prior help? Models of known bias\n\n"
+            "MB and MBMF with dynamics models whose bias we control (`mbmf.bias`): the true "
+            "simulator (`oracle`, no bias), the point mass without its cylinders "
+            "(`obstacle-blind`: exact in free motion, blind to contact, the paper's story), the "
+            "arm with the box's mass or friction off by a factor (`box-mass-x2`, ...), and the "
+            "learned GPs (`gp`) for reference; MF and random search use no model. Design seeds "
+            "(100 on), not the paper's. The bias of a model is the median of "
+            "`|J_L(theta') - J(theta')|` over the policies MB and MBMF proposed with it.\n\n"
+            "`tasks` are the tasks shown, `models` the models (empty: each task's default, "
+            "`mbmf.bias.BIAS_MODELS`), `F` MBMF's period (0: each task's headline F, "
+            "`mbmf.bias.BIAS_F`). "
+            + COMPUTED_NOTE.format(nb="notebooks/bias.ipynb", example="-p trials 5")
+        ),
+        _parameters(
+            {
+                "tasks": repr(list(FIGURES["bias"]["tasks"])),
+                "models": "[]",
+                "F": "0",
+                "trials": t_bias,
+                "seed": repr(FIGURES["bias"]["seed"]),
+                "preset": repr(FIGURES["bias"]["preset"]),
+                "jobs": "1",
+            }
+        ),
+        new_code_cell(
+            f"{IMPORTS}\n"
+            "import pandas as pd\n\n"
+            "from mbmf import bias\n\n"
+            "p = bias.check(\n"
+            "    tasks=tasks, models=models, F=F, trials=trials, seed=seed, preset=preset, "
+            "jobs=jobs\n)"
+        ),
+        _load(
+            "frame = pd.concat(\n"
+            '    [bias.results(task, p) for task in p["tasks"]], ignore_index=True\n'
+            ")"
+        ),
+        new_code_cell(
+            'for task in p["tasks"]:\n    print(notebook.describe(frame[frame["task"] == task]))'
+        ),
+        new_markdown_cell(
+            "Final best cost per method and model (mean and standard error), the model's "
+            "bias, and MBMF minus MB on the same seeds (`mbmf.bias.bias_table`):"
+        ),
+        new_code_cell(
+            'for task in p["tasks"]:\n'
+            '    print(f"{task}:")\n'
+            '    table = bias.bias_table(frame[frame["task"] == task])\n'
+            "    print(table.round(2).to_string(index=False))"
+        ),
+        new_code_cell(
+            'fig = bias.bias_figure(frame, p["tasks"])\nplots.save(fig, bias.figure_name(p))\nfig'
         ),
     ]
     return nbs

@@ -1,0 +1,84 @@
+"""The model-bias study (mbmf.bias): its configurations, table, figure and parameters."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from mbmf import bias
+from mbmf.notebook import ParameterError
+from mbmf.results import ResultStore, config_key
+
+TINY = dict(iterations=2, n_init=2, n_particles=2, direct_maxfun=25, surface_restarts=0)
+
+
+def test_configs_run_each_model_and_the_model_free_methods_once():
+    cfgs = bias.bias_configs("point-mass", ["oracle", "obstacle-blind"], trials=2)
+    labels = [(c.label, c.model if c.uses_model else "-") for c in cfgs]
+    assert labels.count(("MF", "-")) == labels.count(("Random", "-")) == 2
+    for model in ("oracle", "obstacle-blind"):
+        assert labels.count(("MB", model)) == labels.count(("MBMF (F=10)", model)) == 2
+    assert {c.seed for c in cfgs} == {100, 101} and {c.iterations for c in cfgs} == {25}
+    assert len({config_key(c) for c in cfgs}) == len(cfgs)  # the model is in the key
+    arm = bias.bias_configs("arm-push", ["oracle"], trials=1)
+    assert {c.F for c in arm if c.method == "mbmf"} == {1}
+
+
+@pytest.fixture(scope="module")
+def frame(tmp_path_factory):
+    store = ResultStore(tmp_path_factory.mktemp("bias"))
+    params = bias.check(
+        tasks=["point-mass"], models=["oracle", "obstacle-blind"], F=1, trials=2, seed=100,
+        preset="paper", jobs=1,
+    )  # fmt: skip
+    from mbmf import config
+
+    orig = config.PRESETS["paper"]
+    config.PRESETS["paper"] = dict(TINY)
+    try:
+        return bias.results("point-mass", params, store=store, progress=False)
+    finally:
+        config.PRESETS["paper"] = orig
+
+
+def test_table_measures_bias_and_pairs_mbmf_with_mb(frame):
+    table = bias.bias_table(frame)
+    by = table.set_index(["label", "model"])
+    # The oracle's J_L is the true cost: no bias where the methods went.
+    assert by.loc[("MB", "oracle"), "bias"] < 1e-9
+    assert table["model"].iloc[-1] != "oracle" or by["bias"].max() < 1e-9
+    finals = frame.sort_values("iteration").groupby("key").tail(1)
+    for model in ("oracle", "obstacle-blind"):
+        sel = finals[finals["model"] == model]
+        mb = sel[sel["method"] == "mb"].set_index("seed")["best_cost"]
+        mbmf = sel[sel["method"] == "mbmf"].set_index("seed")["best_cost"]
+        assert by.loc[("MBMF (F=1)", model), "mbmf_minus_mb"] == pytest.approx((mbmf - mb).mean())
+        assert by.loc[("MB", model), "mean"] == pytest.approx(mb.mean())
+    assert by.loc[("MF", "-"), "n"] == 2 and np.isnan(by.loc[("MF", "-"), "bias"])
+    fig = bias.bias_figure(frame, ["point-mass"])
+    assert len(fig.axes) == 2
+
+
+@pytest.mark.parametrize(
+    ("changes", "name"),
+    [
+        ({"tasks": "point-mass"}, "tasks"),
+        ({"tasks": ["moon"]}, "tasks[0]"),
+        ({"models": ["nope"]}, "models[0]"),
+        ({"F": -1}, "F"),
+        ({"trials": 0}, "trials"),
+    ],
+)
+def test_bad_parameters_name_the_parameter(changes, name):
+    params = dict(tasks=["point-mass"], models=[], F=0, trials=2, seed=100, preset="paper", jobs=1)
+    with pytest.raises(ParameterError, match="parameter " + re.escape(name)):
+        bias.check(**{**params, **changes})
+
+
+def test_figure_name_says_what_differs():
+    base = dict(tasks=("point-mass", "arm-push"), models=(), F=0, trials=10, seed=100)
+    assert bias.figure_name({**base, "preset": "revised"}) == "bias"
+    assert bias.figure_name({**base, "preset": "revised", "F": 5}) == "bias-F5"
+    assert bias.figure_name({**base, "preset": "fast"}) == "bias-presetfast"
