@@ -169,12 +169,15 @@ def run_trial(
 def dynamics_model(cfg: Config, cls: type[GPDynamics] = GPDynamics) -> GPDynamics:
     """The trials' dynamics model for ``cfg`` (the default ``model_factory``): one GP per
     state dimension (Section 6.2) with the configuration's data bound, restarts, inducing
-    inputs and fit; ``cls`` a subclass of :class:`GPDynamics` to build instead."""
+    inputs, fit, refit starts (``gp_refit``) and prior mean (``gp_mean``); ``cls`` a subclass
+    of :class:`GPDynamics` to build instead."""
     return cls(
         max_points=cfg.gp_max_points,
         restarts=cfg.gp_restarts,
         inducing=cfg.gp_inducing or None,
         fit_backend=cfg.gp_fit,
+        refit=cfg.gp_refit,
+        mean=cfg.gp_mean,
     )
 
 

@@ -15,14 +15,36 @@ from mbmf.types import Transitions
 
 @pytest.fixture(
     scope="module",
-    params=[(None, "gpy"), (40, "gpy"), (40, "numpy")],
-    ids=["exact", "sparse", "sparse-numpy-fit"],
+    params=[
+        (None, "gpy", "zero", "warm"),
+        (40, "gpy", "zero", "warm"),
+        (40, "numpy", "zero", "warm"),
+        (None, "gpy", "linear", "best"),
+        (40, "gpy", "linear", "best"),
+        (40, "numpy", "linear", "best"),
+    ],
+    ids=[
+        "exact",
+        "sparse",
+        "sparse-numpy-fit",
+        "exact-linear-best",
+        "sparse-linear-best",
+        "sparse-numpy-fit-linear-best",
+    ],
 )
 def fitted(request) -> GPDynamics:
     """Fitted models; the numpy fit's predictor (computed without GPy) is compared with the
-    GPy models built from its hyperparameters (``models``, ``predict_gpy``)."""
-    inducing, backend = request.param
-    model = GPDynamics(max_points=150, restarts=1, inducing=inducing, fit_backend=backend)
+    GPy models built from its hyperparameters (``models``, ``predict_gpy``). The linear-mean
+    models add the same linear part on both paths."""
+    inducing, backend, mean, refit = request.param
+    model = GPDynamics(
+        max_points=150,
+        restarts=1,
+        inducing=inducing,
+        fit_backend=backend,
+        mean=mean,
+        refit=refit,
+    )
     data = toy_transitions(np.random.default_rng(0), 200)
     if backend == "numpy":
         # With noise-free data both fits end at the noise floor (1e-6), where the sparse

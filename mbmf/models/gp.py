@@ -29,10 +29,36 @@ __all__ = ["GPDynamics", "GPPredictor", "PREDICT_STAGES", "TINY_KERNEL", "farthe
 
 log = logging.getLogger(__name__)
 
-# Bounds in normalised units (inputs z-scored, outputs standardised).
+# Bounds in normalised units (inputs z-scored, outputs standardised): the 0.1 bounds,
+# kept by ``refit="warm"`` (the stored trials' behaviour).
 _LENGTHSCALE_BOUNDS = (1e-2, 1e3)
 _VARIANCE_BOUNDS = (1e-4, 1e2)
 _NOISE_BOUNDS = (1e-6, 1.0)
+
+# The bounds of ``refit="best"`` (same units). The targets have unit variance; measured on
+# the point mass (design seed 101, 12 rollouts, 100 inducing inputs), the VFE bound keeps
+# rising with the signal variance's ceiling (10, 20, 100, 1e4: bound 385, 427, 498, 545)
+# while the held-out one-step error rises with it (nRMSE 0.66, 0.71, 0.94, 1.86): large
+# amplitudes fit contact jumps, so the ceiling is 10 (it binds, logged; linear trends are
+# the linear mean's job). A noise floor of 1e-6 lets an exact GP interpolate contact jumps
+# (its likelihood then explodes on the next data): here it is 1e-4 of the targets' variance
+# (a 1% noise sd); the fitted noise was 3e-3 to 0.14. A lengthscale below 0.05 (z-scored
+# inputs) makes neighbouring training inputs independent, i.e. it fits noise.
+_BEST_LENGTHSCALE_BOUNDS = (5e-2, 1e3)
+_BEST_VARIANCE_BOUNDS = (1e-4, 10.0)
+_BEST_NOISE_BOUNDS = (1e-4, 10.0)
+
+_LEGACY_BOUNDS = (_VARIANCE_BOUNDS, _LENGTHSCALE_BOUNDS, _NOISE_BOUNDS)
+_BEST_BOUNDS = (_BEST_VARIANCE_BOUNDS, _BEST_LENGTHSCALE_BOUNDS, _BEST_NOISE_BOUNDS)
+"""``(signal variance, lengthscale, noise)`` bounds of ``refit="warm"`` and ``"best"``."""
+
+_AT_BOUND = 1e-2
+"""A hyperparameter within this relative distance (in log) of a bound is "at" it (logged)."""
+
+_RIDGE = 1e-6
+"""Ridge penalty per training point of the linear prior mean (``mean="linear"``) on the
+weights of the z-scored inputs (not the bias): conditioning only (a constant input is a zero
+column), far below the data's own weight."""
 
 TINY_KERNEL = 1e-290
 """Kernel values below this are set to zero before the GEMMs of :meth:`GPPredictor.predict`.
@@ -286,6 +312,20 @@ class GPDynamics:
             built on demand for :attr:`models` and :meth:`predict_gpy`); exact GPs always
             use GPy. Fits differ in round-off and optimiser path, so results differ from
             ``"gpy"`` (the paper preset's setting; ``Config.gp_fit``).
+        refit: ``"warm"`` (the 0.1 behaviour): later fits start only from the previous
+            hyperparameters (plus ``refit_restarts`` random starts) with ``refit_max_iters``
+            iterations, within the 0.1 bounds. ``"best"``: every fit optimises GPy's default
+            start, the previous hyperparameters (if any) and ``restarts`` random starts, each
+            with ``max_iters`` iterations, within bounds that do not trap the optimiser
+            (:data:`_BEST_BOUNDS`), and keeps the start whose optimum has the highest
+            log marginal likelihood (compared here, not by GPy's ``optimize_restarts``):
+            never worse than a fresh fit with the same starts. A hyperparameter ending at a
+            bound is logged as a warning (``"warm"``: at debug level).
+        mean: the GPs' prior mean: ``"zero"`` (0.1) or ``"linear"``: a least-squares linear
+            map (:data:`_RIDGE`) from the normalised ``(s, a)`` plus a bias to the normalised
+            state change, fitted on all transitions at each fit; the GPs are fitted to what it
+            leaves (their hyperparameters and likelihood are those of the residual GPs) and
+            every prediction adds it back.
     """
 
     def __init__(
@@ -297,9 +337,20 @@ class GPDynamics:
         inducing: int | None = None,
         refit_max_iters: int = 50,
         fit_backend: str = "gpy",
+        refit: str = "warm",
+        mean: str = "zero",
     ) -> None:
         if fit_backend not in ("gpy", "numpy"):
             raise ValueError(f"fit_backend must be 'gpy' or 'numpy', got {fit_backend!r}")
+        if refit not in ("warm", "best"):
+            raise ValueError(f"refit must be 'warm' or 'best', got {refit!r}")
+        if mean not in ("zero", "linear"):
+            raise ValueError(f"mean must be 'zero' or 'linear', got {mean!r}")
+        self.refit, self.mean = refit, mean
+        self.bounds = _BEST_BOUNDS if refit == "best" else _LEGACY_BOUNDS
+        self.linear: np.ndarray | None = None
+        """``mean="linear"``: ``(D + 1, n_state)`` weights (the last row the bias) of the
+        prior mean in normalised units, ``[z, 1] @ linear``; ``None`` for a zero mean."""
         self.fit_backend = fit_backend
         if max_points < 2:
             raise ValueError(f"max_points must be at least 2, got {max_points}")
@@ -338,20 +389,28 @@ class GPDynamics:
         self.y_mean, self.y_std = dY.mean(0), _safe_std(dY)
         Zn = (Z - self.z_mean) / self.z_std
         Yn = (dY - self.y_mean) / self.y_std
+        if self.mean == "linear":
+            self.linear = _least_squares(Zn, Yn)
+            Yn = Yn - self._linear_part(Zn)
         idx = farthest_point_subset(Zn, self.max_points, keep_last=self.max_points // 4)
         Zn, Yn = Zn[idx], Yn[idx]
 
         first = self._params is None
-        n_restarts = self.restarts if first else self.refit_restarts
+        best_mode = self.refit == "best"
+        n_restarts = self.restarts if first or best_mode else self.refit_restarts
         if self.fit_backend == "numpy" and self.inducing is not None and self.inducing < len(idx):
             return self._fit_vfe_numpy(Zn, Yn, first, n_restarts, rng)
         models, params, total_ll, fell_back = [], [], 0.0, False
         for i in range(self.n_state):
-            gp = _make_gp(Zn, Yn[:, i : i + 1], self.inducing)
-            start = None if first else self._params[i]
+            gp = _make_gp(Zn, Yn[:, i : i + 1], self.inducing, self.bounds)
+            # "best": GPy's default start first, then the previous hyperparameters.
+            start = None if first or best_mode else self._params[i]
+            also = [self._params[i]] if best_mode and not first else []
             try:
-                iters = self.max_iters if first else self.refit_max_iters
-                best = _optimise_with_restarts(gp, start, n_restarts, iters, rng)
+                iters = self.max_iters if first or best_mode else self.refit_max_iters
+                best = _optimise_with_restarts(
+                    gp, start, n_restarts, iters, rng, also=also, bounds=self.bounds
+                )
             except (np.linalg.LinAlgError, ValueError, FloatingPointError) as err:
                 best = None
                 log.warning("GP fit of output %d failed (%s)", i, err)
@@ -366,6 +425,7 @@ class GPDynamics:
             models.append(gp)
             params.append(_get_hyp(gp))
             total_ll += float(np.asarray(gp.log_likelihood()).ravel()[0])
+            self._log_at_bounds(i, params[-1])
         self._models, self._train = models, None
         self._params = params
         self.predictor = GPPredictor.from_gpy(models)
@@ -379,12 +439,16 @@ class GPDynamics:
         D = X.shape[1]
         Z = X[farthest_point_subset(X, self.inducing)].copy()
         default = np.array([1.0, *np.ones(D), 1e-2])  # GPy's initial values (_make_gp)
+        best_mode = self.refit == "best"
         params, total_ll, fell_back = [], 0.0, False
         for i in range(self.n_state):
-            start = default if first else self._params[i]
+            start = default if first or best_mode else self._params[i]
+            also = [self._params[i]] if best_mode and not first else []
             try:
-                iters = self.max_iters if first else self.refit_max_iters
-                best, ll = _optimise_numpy(X, Y[:, i], Z, start, n_restarts, iters, rng)
+                iters = self.max_iters if first or best_mode else self.refit_max_iters
+                best, ll = _optimise_numpy(
+                    X, Y[:, i], Z, start, n_restarts, iters, rng, also=also, bounds=self.bounds
+                )
             except (np.linalg.LinAlgError, ValueError, FloatingPointError) as err:
                 best = None
                 log.warning("GP fit of output %d failed (%s)", i, err)
@@ -401,10 +465,38 @@ class GPDynamics:
                     ll = float("nan")  # reported only; the predictor below needs no bound
             params.append(np.array(best, dtype=float))
             total_ll += float(ll)
+            self._log_at_bounds(i, params[-1])
         self._models, self._train = [], (X, Y, Z)
         self._params = params
         self.predictor = GPPredictor.from_vfe(params, X, Y, Z)
         return FitInfo(n_points=len(X), log_likelihood=total_ll, fell_back=fell_back)
+
+    def _log_at_bounds(self, i: int, h: np.ndarray) -> None:
+        """Log the hyperparameters of output ``i`` that ended at a bound: a warning under
+        ``refit="best"``, whose bounds should not hold an optimum, except a lengthscale at
+        its upper bound (ARD switching an irrelevant input off, not a trap); debug level
+        otherwise and under ``"warm"`` (whose 0.1 bounds often hold one)."""
+        D = h.size - 2
+        (vlo, vhi), (llo, lhi), (nlo, nhi) = self.bounds
+        names = ["signal variance", *[f"lengthscale {d}" for d in range(D)], "noise"]
+        lo = np.array([vlo, *[llo] * D, nlo])
+        hi = np.array([vhi, *[lhi] * D, nhi])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            at_lo, at_hi = np.log(h / lo) < _AT_BOUND, np.log(hi / h) < _AT_BOUND
+        warn, quiet = [], []
+        for j, (name, v) in enumerate(zip(names, h, strict=True)):
+            if at_lo[j] or at_hi[j]:
+                side, b = ("lower", lo[j]) if at_lo[j] else ("upper", hi[j])
+                benign = at_hi[j] and 1 <= j <= D
+                (quiet if benign else warn).append(f"{name} = {v:.3g} at its {side} bound {b:g}")
+        if warn and self.refit == "best":
+            log.warning("GP output %d: %s", i, "; ".join(warn))
+        elif warn or quiet:
+            log.debug("GP output %d: %s", i, "; ".join(warn + quiet))
+
+    def _linear_part(self, Zn: np.ndarray) -> np.ndarray:
+        """The linear prior mean ``(B, n_state)`` at normalised inputs ``Zn``."""
+        return Zn @ self.linear[:-1] + self.linear[-1]
 
     @property
     def models(self) -> list[GPy.core.GP]:
@@ -416,6 +508,8 @@ class GPDynamics:
                 kern = GPy.kern.RBF(X.shape[1], ARD=True)
                 gp = GPy.models.SparseGPRegression(X, Y[:, i : i + 1], kern, Z=Z.copy())
                 gp.inducing_inputs.fix(warning=False)
+                if self.refit == "best":
+                    _constrain(gp, self.bounds)
                 _set_hyp(gp, h)
                 self._models.append(gp)
         return self._models
@@ -431,6 +525,8 @@ class GPDynamics:
             raise RuntimeError("GPDynamics.predict called before fit")
         Zn = self.normalise_inputs(states, actions)
         mean, var = self.predictor.predict(Zn, stages=self.stage_times)
+        if self.linear is not None:
+            mean += self._linear_part(Zn)
         return states + self.y_mean + mean * self.y_std, var * self.y_std**2
 
     def predict_gpy(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -441,6 +537,8 @@ class GPDynamics:
         for i, gp in enumerate(self.models):
             mu, v = gp.predict(Zn)
             mean[:, i], var[:, i] = mu[:, 0], v[:, 0]
+        if self.linear is not None:
+            mean += self._linear_part(Zn)
         return states + self.y_mean + mean * self.y_std, var * self.y_std**2
 
 
@@ -449,10 +547,22 @@ def _safe_std(x: np.ndarray) -> np.ndarray:
     return np.where(s > 1e-8, s, 1.0)
 
 
-def _make_gp(Z: np.ndarray, y: np.ndarray, inducing: int | None = None) -> GPy.core.GP:
+def _least_squares(Z: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """``(D + 1, n_out)`` weights of ``[Z, 1] @ W ~ Y`` by least squares with a ridge of
+    :data:`_RIDGE` per row on the weights of ``Z`` (not on the bias)."""
+    N, D = Z.shape
+    X = np.concatenate([Z, np.ones((N, 1))], axis=1)
+    reg = np.sqrt(_RIDGE * N) * np.eye(D, D + 1)
+    W, *_ = np.linalg.lstsq(np.vstack([X, reg]), np.vstack([Y, np.zeros((D, Y.shape[1]))]))
+    return W
+
+
+def _make_gp(
+    Z: np.ndarray, y: np.ndarray, inducing: int | None = None, bounds=_LEGACY_BOUNDS
+) -> GPy.core.GP:
     """An SE-ARD GP on ``Z`` (``(N, D)``) and ``y`` (``(N, 1)``); sparse (variational
     DTC, Titsias 2009) with ``inducing`` fixed inducing inputs chosen by farthest-point
-    selection from ``Z`` when given."""
+    selection from ``Z`` when given; hyperparameters within ``bounds``."""
     kern = GPy.kern.RBF(Z.shape[1], ARD=True)
     if inducing is not None and inducing < Z.shape[0]:
         Zind = Z[farthest_point_subset(Z, inducing)].copy()
@@ -461,12 +571,18 @@ def _make_gp(Z: np.ndarray, y: np.ndarray, inducing: int | None = None) -> GPy.c
         gp.likelihood.variance[:] = 1e-2
     else:
         gp = GPy.models.GPRegression(Z, y, kern, noise_var=1e-2)
+    _constrain(gp, bounds)
+    return gp
+
+
+def _constrain(gp: GPy.core.GP, bounds=_LEGACY_BOUNDS) -> None:
+    """Bound ``gp``'s hyperparameters: ``bounds`` is ``(variance, lengthscale, noise)``."""
+    var_b, ell_b, noise_b = bounds
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        gp.kern.lengthscale.constrain_bounded(*_LENGTHSCALE_BOUNDS, warning=False)
-        gp.kern.variance.constrain_bounded(*_VARIANCE_BOUNDS, warning=False)
-        gp.likelihood.variance.constrain_bounded(*_NOISE_BOUNDS, warning=False)
-    return gp
+        gp.kern.lengthscale.constrain_bounded(*ell_b, warning=False)
+        gp.kern.variance.constrain_bounded(*var_b, warning=False)
+        gp.likelihood.variance.constrain_bounded(*noise_b, warning=False)
 
 
 def _get_hyp(gp: GPy.core.GP) -> np.ndarray:
@@ -489,10 +605,18 @@ def _optimise_with_restarts(
     restarts: int,
     max_iters: int,
     rng: np.random.Generator,
+    *,
+    also: list[np.ndarray] = (),
+    bounds=_LEGACY_BOUNDS,
 ) -> np.ndarray | None:
-    """ML-II with restarts; returns a *copy* of the best hyperparameters (or None)."""
+    """ML-II with restarts; returns a *copy* of the best hyperparameters (or None).
+
+    The starts are ``start`` (``None``: the model's current values, GPy's default), then
+    ``also``, then ``restarts`` random ones drawn from ``rng``; each is optimised for
+    ``max_iters`` iterations and the highest log-likelihood value kept."""
     D = gp.kern.lengthscale.size
     starts = [start if start is not None else _get_hyp(gp)]
+    starts.extend(also)
     for _ in range(restarts):
         starts.append(_random_start(rng, D))
     best, best_ll = None, -np.inf
@@ -500,7 +624,7 @@ def _optimise_with_restarts(
         try:
             with np.errstate(all="ignore"), warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                p = _clip_to_bounds(np.asarray(p, float), D)
+                p = _clip_to_bounds(np.asarray(p, float), D, bounds)
                 _set_hyp(gp, p)
                 gp.optimize(messages=False, max_iters=max_iters)
             ll = float(np.asarray(gp.log_likelihood()).ravel()[0])
@@ -520,6 +644,9 @@ def _optimise_numpy(
     restarts: int,
     max_iters: int,
     rng: np.random.Generator,
+    *,
+    also: list[np.ndarray] = (),
+    bounds=_LEGACY_BOUNDS,
 ) -> tuple[np.ndarray | None, float]:
     """:func:`_optimise_with_restarts` for ``backend="numpy"`` on arrays: the same starts
     (the same draws from ``rng``), each maximised by :func:`mbmf.models.vfe.fit_vfe`;
@@ -527,21 +654,22 @@ def _optimise_numpy(
     from mbmf.models.vfe import fit_vfe, vfe_bound
 
     D = X.shape[1]
-    bounds = [_VARIANCE_BOUNDS, *[_LENGTHSCALE_BOUNDS] * D, _NOISE_BOUNDS]
-    starts = [np.asarray(start, float)] + [_random_start(rng, D) for _ in range(restarts)]
+    per_param = [bounds[0], *[bounds[1]] * D, bounds[2]]
+    starts = [np.asarray(start, float), *[np.asarray(p, float) for p in also]]
+    starts += [_random_start(rng, D) for _ in range(restarts)]
     best, best_ll = None, -np.inf
     for p in starts:
         try:
             with np.errstate(all="ignore"), warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                h, ll = fit_vfe(_clip_to_bounds(p, D), X, y, Z, bounds, max_iters)
+                h, ll = fit_vfe(_clip_to_bounds(p, D, bounds), X, y, Z, per_param, max_iters)
         except (np.linalg.LinAlgError, ValueError, FloatingPointError) as err:
             log.debug("GP restart failed: %s", err)
             continue
         if np.isfinite(ll) and ll > best_ll:
             best, best_ll = h, ll
     if best is not None:
-        kept = _clip_to_bounds(best, D)  # strictly inside, for the next warm start
+        kept = _clip_to_bounds(best, D, bounds)  # strictly inside, for the next warm start
         if not np.array_equal(kept, best):
             best_ll = vfe_bound(np.log(kept), X, y, Z)[0]  # the bound of what is kept
         best = kept
@@ -559,12 +687,9 @@ def _random_start(rng: np.random.Generator, D: int) -> np.ndarray:
     )
 
 
-def _clip_to_bounds(p: np.ndarray, D: int) -> np.ndarray:
-    lo = np.concatenate(
-        [[_VARIANCE_BOUNDS[0]], np.full(D, _LENGTHSCALE_BOUNDS[0]), [_NOISE_BOUNDS[0]]]
-    )
-    hi = np.concatenate(
-        [[_VARIANCE_BOUNDS[1]], np.full(D, _LENGTHSCALE_BOUNDS[1]), [_NOISE_BOUNDS[1]]]
-    )
+def _clip_to_bounds(p: np.ndarray, D: int, bounds=_LEGACY_BOUNDS) -> np.ndarray:
+    (vlo, vhi), (llo, lhi), (nlo, nhi) = bounds
+    lo = np.concatenate([[vlo], np.full(D, llo), [nlo]])
+    hi = np.concatenate([[vhi], np.full(D, lhi), [nhi]])
     # Stay strictly inside the bounds (the logistic transform is infinite on them).
     return np.clip(p, lo * 1.0001, hi * 0.9999)

@@ -1,0 +1,199 @@
+"""Refits of the dynamics GPs (``refit="best"``) and their linear prior mean (``mean="linear"``).
+
+The chain test is the issue's criterion: a model refitted after every new rollout ends within
+2% of the log marginal likelihood of a fresh fit on the same data. It runs at a CI-sized
+setting (numpy fit, 50 inducing inputs, at most 400 points, 100 iterations per start; the
+first fits, of fewer transitions than inducing inputs, are exact GPy GPs); the legacy
+``"warm"`` chain fails the same criterion (``scripts/gp_refit_study.py`` measures both).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+from conftest import toy_transitions
+
+from mbmf.config import Config
+from mbmf.loop import dynamics_model
+from mbmf.models import GPDynamics
+from mbmf.models import gp as G
+from mbmf.task import make_task, rollout
+from mbmf.types import Transitions
+
+CHAIN = {"max_points": 400, "inducing": 50, "max_iters": 100, "fit_backend": "numpy"}
+"""The CI-sized setting of the chain test (the paper's is 1000 points, 100 inducing inputs
+and 200 iterations; the criterion is the same)."""
+
+
+def _rollouts(task_name: str, seed: int, n: int) -> list[Transitions]:
+    """``n`` rollouts of policies ``theta ~ N(0, I)`` (in the box) drawn from ``seed``."""
+    task = make_task(task_name)
+    rng = np.random.default_rng(seed)
+    return [rollout(task, th, seed=seed).transitions() for th in task.sample_theta(rng, n)]
+
+
+def refit_chain(
+    task_name: str, seed: int, n: int, refit: str, **kw
+) -> tuple[GPDynamics, float, float]:
+    """A model fitted after each of ``n`` rollouts in turn, and a fresh one on all of them.
+
+    Returns the chain's model and the log marginal likelihoods (sums over outputs) of the
+    chain's last fit and of the fresh fit (``refit="best"``, its own random starts)."""
+    parts = _rollouts(task_name, seed, n)
+    model = GPDynamics(refit=refit, **kw)
+    for k in range(1, n + 1):
+        info = model.fit(Transitions.concatenate(parts[:k]), np.random.default_rng([seed, k]))
+    fresh = GPDynamics(refit="best", **kw)
+    ref = fresh.fit(Transitions.concatenate(parts), np.random.default_rng([seed, 10_000]))
+    return model, info.log_likelihood, ref.log_likelihood
+
+
+@pytest.mark.parametrize("seed", [100, 101])
+@pytest.mark.parametrize("task_name", ["point-mass", "arm-push"])
+def test_best_refit_chain_ends_within_two_percent_of_a_fresh_fit(task_name, seed):
+    _, chain, fresh = refit_chain(task_name, seed, 18, "best", **CHAIN)
+    assert np.isfinite(chain) and np.isfinite(fresh)
+    assert chain >= fresh - 0.02 * abs(fresh), (chain, fresh)
+
+
+def _record_starts(monkeypatch) -> list[tuple[np.ndarray, int]]:
+    """Replace the numpy fit by one that records each start and its iteration budget."""
+    import mbmf.models.vfe as V
+
+    calls, real = [], V.fit_vfe
+
+    def recording(h0, X, y, Z, bounds, max_iters):
+        calls.append((np.array(h0), max_iters, bounds))
+        return real(h0, X, y, Z, bounds, max_iters)
+
+    monkeypatch.setattr(V, "fit_vfe", recording)
+    return calls
+
+
+def _sparse_data(seed: int, n: int = 120) -> Transitions:
+    rng = np.random.default_rng(seed)
+    data = toy_transitions(rng, n)
+    noise = 1e-2 * rng.standard_normal(data.next_states.shape)
+    return Transitions(data.states, data.actions, data.next_states + noise)
+
+
+def test_best_refit_optimises_default_previous_and_random_starts_with_the_full_budget(
+    monkeypatch,
+):
+    model = GPDynamics(max_points=120, inducing=20, restarts=2, max_iters=30, fit_backend="numpy")
+    best = GPDynamics(
+        max_points=120, inducing=20, restarts=2, max_iters=30, fit_backend="numpy", refit="best"
+    )
+    for m in (model, best):
+        m.fit(_sparse_data(0), np.random.default_rng(0))
+    previous = [p.copy() for p in best._params]
+    calls = _record_starts(monkeypatch)
+    best.fit(_sparse_data(1), np.random.default_rng(1))
+    per_output = len(calls) // best.n_state
+    assert per_output == 1 + 1 + 2  # GPy's default, the previous optimum, 2 random starts
+    D = best.predictor.X.shape[2]
+    default = G._clip_to_bounds(np.array([1.0, *np.ones(D), 1e-2]), D, G._BEST_BOUNDS)
+    for i in range(best.n_state):
+        (h_def, it, bounds), (h_prev, *_) = calls[per_output * i : per_output * i + 2]
+        np.testing.assert_allclose(h_def, default)
+        np.testing.assert_allclose(h_prev, G._clip_to_bounds(previous[i], D, G._BEST_BOUNDS))
+        assert it == 30 and bounds[0] == G._BEST_VARIANCE_BOUNDS
+    # The legacy refit: the previous optimum alone, 50 iterations, the 0.1 bounds.
+    calls.clear()
+    model.fit(_sparse_data(1), np.random.default_rng(1))
+    assert len(calls) == model.n_state
+    assert all(it == 50 and b[-1] == G._NOISE_BOUNDS for _, it, b in calls)
+
+
+@pytest.mark.parametrize("backend", ["gpy", "numpy"])
+def test_best_refit_is_never_below_a_fresh_fit_with_the_same_draws(backend):
+    """A "best" refit optimises the fresh fit's starts (the same random draws from the same
+    rng) and the previous optimum besides, and keeps the highest value: never worse."""
+    kw = {"max_points": 120, "inducing": 20, "restarts": 1, "max_iters": 40}
+    chained = GPDynamics(fit_backend=backend, refit="best", **kw)
+    chained.fit(_sparse_data(2, 80), np.random.default_rng(2))
+    refit = chained.fit(_sparse_data(3), np.random.default_rng(3))
+    fresh = GPDynamics(fit_backend=backend, refit="best", **kw).fit(
+        _sparse_data(3), np.random.default_rng(3)
+    )
+    assert refit.log_likelihood >= fresh.log_likelihood - 1e-9 * abs(fresh.log_likelihood)
+    # The reported value is that of the kept hyperparameters.
+    total = sum(float(np.ravel(gp.log_likelihood())[0]) for gp in chained.models)
+    assert refit.log_likelihood == pytest.approx(total, rel=1e-6)
+    # Reproducible from the rng: the same fit again gives the same hyperparameters.
+    again = GPDynamics(fit_backend=backend, refit="best", **kw)
+    again.fit(_sparse_data(2, 80), np.random.default_rng(2))
+    again.fit(_sparse_data(3), np.random.default_rng(3))
+    for p, q in zip(chained._params, again._params, strict=True):
+        np.testing.assert_array_equal(p, q)
+
+
+@pytest.mark.parametrize("backend", ["gpy", "numpy"])
+def test_best_fit_stays_within_its_bounds_and_the_gpy_models_carry_them(backend):
+    model = GPDynamics(
+        max_points=120, inducing=20, restarts=1, max_iters=40, refit="best", fit_backend=backend
+    )
+    model.fit(_sparse_data(4), np.random.default_rng(4))
+    (vlo, vhi), (llo, lhi), (nlo, nhi) = G._BEST_BOUNDS
+    for h, gp in zip(model._params, model.models, strict=True):
+        assert vlo <= h[0] <= vhi and nlo <= h[-1] <= nhi
+        assert np.all((llo <= h[1:-1]) & (h[1:-1] <= lhi))
+        for param, (lo, hi) in [
+            (gp.likelihood.variance, (nlo, nhi)),
+            (gp.kern.variance, (vlo, vhi)),
+        ]:
+            (transform,) = list(param.constraints.properties())
+            assert (transform.lower, transform.upper) == (lo, hi)
+
+
+def test_a_hyperparameter_at_a_bound_is_warned_under_best_only(caplog):
+    best, warm = GPDynamics(refit="best"), GPDynamics()
+    D = 3
+    h_floor = np.array([1.0, 1.0, 1.0, 1.0, G._BEST_NOISE_BOUNDS[0]])
+    with caplog.at_level(logging.DEBUG, logger="mbmf.models.gp"):
+        best._log_at_bounds(0, h_floor)
+        warm._log_at_bounds(1, np.array([1.0, *np.ones(D), G._NOISE_BOUNDS[0]]))
+        best._log_at_bounds(2, np.array([1.0, 1.0, 1.0, 1.0, 0.1]))  # inside: nothing
+        best._log_at_bounds(3, np.array([1.0, 1e3, 1.0, 1.0, 0.1]))  # input switched off
+    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1 and "GP output 0: noise" in warnings[0].getMessage()
+    assert "lower bound" in warnings[0].getMessage()
+    debug = [r.getMessage() for r in caplog.records if r.levelno == logging.DEBUG]
+    assert any("output 1" in m for m in debug) and any("output 3" in m for m in debug)
+    assert not any("output 2" in r.getMessage() for r in caplog.records)
+
+
+@pytest.mark.parametrize(("inducing", "backend"), [(None, "gpy"), (30, "numpy")])
+def test_linear_mean_recovers_linear_dynamics(inducing, backend):
+    """On exactly linear dynamics the linear mean is the whole model: predictions far
+    outside the training inputs stay exact, where a zero-mean GP reverts to its mean."""
+    rng = np.random.default_rng(5)
+    S, A = rng.normal(size=(150, 4)), rng.uniform(-1, 1, size=(150, 2))
+    M = rng.normal(size=(6, 4)) * 0.1
+    data = Transitions(S, A, S + np.concatenate([S, A], 1) @ M + 0.02)
+    kw = {"max_points": 150, "inducing": inducing, "restarts": 0, "fit_backend": backend}
+    lin = GPDynamics(mean="linear", refit="best", **kw)
+    zero = GPDynamics(refit="best", **kw)
+    lin.fit(data, np.random.default_rng(0))
+    zero.fit(data, np.random.default_rng(0))
+    Sf, Af = 4.0 * rng.normal(size=(50, 4)), rng.uniform(-1, 1, size=(50, 2))
+    truth = Sf + np.concatenate([Sf, Af], 1) @ M + 0.02
+    err_lin = np.abs(lin.predict(Sf, Af)[0] - truth).max()
+    err_zero = np.abs(zero.predict(Sf, Af)[0] - truth).max()
+    assert err_lin < 1e-3 < err_zero
+    np.testing.assert_allclose(lin.predict_gpy(Sf, Af)[0], lin.predict(Sf, Af)[0], atol=1e-8)
+
+
+def test_dynamics_model_takes_the_refit_and_mean_from_the_config():
+    model = dynamics_model(Config(gp_refit="best", gp_mean="linear"))
+    assert model.refit == "best" and model.mean == "linear"
+    assert model.bounds == G._BEST_BOUNDS
+    legacy = dynamics_model(Config())
+    assert legacy.refit == "warm" and legacy.mean == "zero" and legacy.linear is None
+    assert legacy.bounds == (G._VARIANCE_BOUNDS, G._LENGTHSCALE_BOUNDS, G._NOISE_BOUNDS)
+    with pytest.raises(ValueError, match="refit must be"):
+        GPDynamics(refit="cold")
+    with pytest.raises(ValueError, match="mean must be"):
+        GPDynamics(mean="quadratic")
