@@ -48,10 +48,11 @@ def rollouts(task_name: str, seed: int, n: int) -> list[Transitions]:
 def lml(seeds, n0=5, n1=25) -> None:
     print(f"\n### Final LML after refits at {n0}..{n1} rollouts ({SMALL})\n")
     print(
-        "| task | seed | warm chain | best chain | fresh | warm ok | best ok "
+        "| task | seed | warm chain | fresh (warm) | best chain | fresh (best) "
+        "| warm ok | best ok "
         "| s/refit warm | s/refit best |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for task_name in TASKS:
         for seed in seeds:
             parts = rollouts(task_name, seed, n1)
@@ -65,14 +66,19 @@ def lml(seeds, n0=5, n1=25) -> None:
                     )
                     t += time.perf_counter() - t0 if k > n0 else 0.0
                 out[refit], secs[refit] = info.log_likelihood, t / (n1 - n0)
-            fresh = (
-                GPDynamics(refit="best", **SMALL)
-                .fit(Transitions.concatenate(parts), np.random.default_rng([seed, 10_000]))
-                .log_likelihood
-            )
-            ok = {r: out[r] >= fresh - 0.02 * abs(fresh) for r in out}
+            # Each chain against a fresh fit with its own bounds and first-fit starts (the
+            # 0.1 bounds admit a higher likelihood: a larger signal variance ceiling).
+            fresh = {}
+            for refit in ("warm", "best"):
+                fresh[refit] = (
+                    GPDynamics(refit=refit, **SMALL)
+                    .fit(Transitions.concatenate(parts), np.random.default_rng([seed, 10_000]))
+                    .log_likelihood
+                )
+            ok = {r: out[r] >= fresh[r] - 0.02 * abs(fresh[r]) for r in out}
             print(
-                f"| {task_name} | {seed} | {out['warm']:.4g} | {out['best']:.4g} | {fresh:.4g} "
+                f"| {task_name} | {seed} | {out['warm']:.4g} | {fresh['warm']:.4g} "
+                f"| {out['best']:.4g} | {fresh['best']:.4g} "
                 f"| {ok['warm']} | {ok['best']} | {secs['warm']:.2f} | {secs['best']:.2f} |",
                 flush=True,
             )

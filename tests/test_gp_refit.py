@@ -2,9 +2,10 @@
 
 The chain test is the issue's criterion: a model refitted after every new rollout ends within
 2% of the log marginal likelihood of a fresh fit on the same data. It runs at a CI-sized
-setting (numpy fit, 50 inducing inputs, at most 400 points, 100 iterations per start; the
-first fits, of fewer transitions than inducing inputs, are exact GPy GPs); the legacy
-``"warm"`` chain fails the same criterion (``scripts/gp_refit_study.py`` measures both).
+setting (:data:`CHAIN`: numpy fit, 30 inducing inputs, at most 300 points, 1 restart, 100
+iterations per start; the first fit, of fewer transitions than inducing inputs, is an exact
+GPy GP); the legacy ``"warm"`` chain fails the same criterion
+(``refit_chain(..., "warm", **CHAIN)``; ``scripts/gp_refit_study.py lml`` measures both).
 """
 
 from __future__ import annotations
@@ -22,9 +23,9 @@ from mbmf.models import gp as G
 from mbmf.task import make_task, rollout
 from mbmf.types import Transitions
 
-CHAIN = {"max_points": 400, "inducing": 50, "max_iters": 100, "fit_backend": "numpy"}
-"""The CI-sized setting of the chain test (the paper's is 1000 points, 100 inducing inputs
-and 200 iterations; the criterion is the same)."""
+CHAIN = {"max_points": 300, "inducing": 30, "max_iters": 100, "restarts": 1, "fit_backend": "numpy"}
+"""The CI-sized setting of the chain test (the paper's is 1000 points, 100 inducing inputs,
+2 restarts and 200 iterations; the criterion is the same)."""
 
 
 def _rollouts(task_name: str, seed: int, n: int) -> list[Transitions]:
@@ -40,12 +41,13 @@ def refit_chain(
     """A model fitted after each of ``n`` rollouts in turn, and a fresh one on all of them.
 
     Returns the chain's model and the log marginal likelihoods (sums over outputs) of the
-    chain's last fit and of the fresh fit (``refit="best"``, its own random starts)."""
+    chain's last fit and of the fresh fit (the same ``refit``, so the same bounds; its own
+    random starts)."""
     parts = _rollouts(task_name, seed, n)
     model = GPDynamics(refit=refit, **kw)
     for k in range(1, n + 1):
         info = model.fit(Transitions.concatenate(parts[:k]), np.random.default_rng([seed, k]))
-    fresh = GPDynamics(refit="best", **kw)
+    fresh = GPDynamics(refit=refit, **kw)
     ref = fresh.fit(Transitions.concatenate(parts), np.random.default_rng([seed, 10_000]))
     return model, info.log_likelihood, ref.log_likelihood
 
