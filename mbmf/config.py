@@ -49,6 +49,8 @@ PRESETS: dict[str, dict[str, int | str]] = {
     "paper": {},
     "fast": {"gp_fit": "numpy", "n_particles": 8, "direct_maxfun": 200},
     "revised": {
+        "gp_fit": "numpy",
+        "n_particles": 8,
         "gp_refit": "best",
         "surface_bounds": "standard",
         "acquisition": "logei",
@@ -261,6 +263,10 @@ def _normalise_unused(cfg: Config) -> None:
         unused += _NEW_GP_FIELDS
     if uses_model and cfg.model != "gp":
         unused += _GP_FIELDS
+        from mbmf.models.registry import is_deterministic
+
+        if is_deterministic(cfg.model):
+            unused.append("n_particles")  # every particle is the same
     if not uses_model:
         unused.append("model")
     if cfg.method == "random":

@@ -16,16 +16,31 @@ if TYPE_CHECKING:
     from mbmf.config import Config
     from mbmf.models.base import DynamicsModel
 
-__all__ = ["make_model", "model_names", "register_model"]
+__all__ = ["is_deterministic", "make_model", "model_names", "register_model"]
 
 _FACTORIES: dict[str, Callable[[Config], DynamicsModel]] = {}
+_DETERMINISTIC: set[str] = set()
 
 
-def register_model(name: str, factory: Callable[[Config], DynamicsModel]) -> None:
-    """Register ``factory(config) -> DynamicsModel`` under ``name`` (replacing any)."""
+def register_model(
+    name: str, factory: Callable[[Config], DynamicsModel], *, deterministic: bool = False
+) -> None:
+    """Register ``factory(config) -> DynamicsModel`` under ``name`` (replacing any).
+
+    ``deterministic``: the model's predictions have no variance, so every Monte-Carlo
+    particle of ``J_L`` is the same and ``Config.n_particles`` does not matter (it is stored
+    at its default, so trials that differ only in it share a store key)."""
     if not isinstance(name, str) or not name:
         raise ValueError(f"a model name must be a non-empty string, got {name!r}")
     _FACTORIES[name] = factory
+    _DETERMINISTIC.discard(name)
+    if deterministic:
+        _DETERMINISTIC.add(name)
+
+
+def is_deterministic(name: str) -> bool:
+    """Whether model ``name`` was registered as deterministic."""
+    return name in _DETERMINISTIC
 
 
 def model_names() -> tuple[str, ...]:
