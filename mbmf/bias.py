@@ -34,9 +34,12 @@ __all__ = [
 
 BIAS_MODELS: dict[str, tuple[str, ...]] = {
     "point-mass": ("oracle", "obstacle-blind", "gp"),
-    "arm-push": ("oracle", "box-mass-x0.5", "box-mass-x2", "box-friction-x2", "gp"),
+    "arm-push": ("oracle",),
 }
-"""The models of the study per task (``Config.model``)."""
+"""The models of the study per task (``Config.model``). The arm's mis-specified models
+(``box-mass-x0.5``, ``box-mass-x2``, ``box-friction-x0.5``, ``box-friction-x2``) and its GP
+join the default set once their trials are stored (``-y 'models: [oracle, box-mass-x2]'``
+computes them)."""
 BIAS_F = {"point-mass": 10, "arm-push": 1}
 """MBMF's period per task: the paper's headline F (Tables 1-2)."""
 BIAS_SEEDS = 100

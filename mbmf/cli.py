@@ -433,10 +433,15 @@ def _reproduce(args) -> int:
     if out is not None:
         Path(out).mkdir(parents=True, exist_ok=True)
     failed = []
+    from mbmf.notebook import FIGURES
+
     for path in notebooks:
         dest = path if out is None else Path(out) / path.name
+        these = dict(wanted)
+        if "trials" in these and "trials" in FIGURES.get(path.stem, {}):
+            these["trials"] = FIGURES[path.stem]["trials"]  # a study with its own seed count
         try:
-            _run_notebook(path, wanted, store.root, progress=not args.no_progress, dest=dest)
+            _run_notebook(path, these, store.root, progress=not args.no_progress, dest=dest)
         except Exception as err:  # noqa: BLE001  (report every failing notebook)
             print(f"mbmf: error: {path.name} failed: {type(err).__name__}: {err}", file=sys.stderr)
             failed.append(path.name)

@@ -307,9 +307,11 @@ FIGURES: dict[str, dict] = {
     "table1": {"preset": "paper", "task": "point-mass", "iterations": 25, "seed": 0},
     "table2": {"preset": "paper", "task": "arm-push", "iterations": 20, "seed": 0},
     "presets": {"compare": "fast", "seed": 0},
-    "bias": {"preset": "revised", "tasks": ("point-mass", "arm-push"), "seed": 100},
+    "bias": {"preset": "revised", "tasks": ("point-mass", "arm-push"), "seed": 100, "trials": 3},
 }
-"""The paper's settings of each figure (besides the number of trials)."""
+"""The paper's settings of each figure (besides the number of trials; a study of ours that
+is not the paper's, such as ``bias`` on the design seeds, also names its number of trials,
+which ``mbmf reproduce`` uses instead of the paper's 30)."""
 
 
 def figure_name(figure: str, params: dict) -> str:

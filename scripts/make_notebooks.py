@@ -121,8 +121,8 @@ SWEEPS = [  # figure, title, the swept parameter
 ]
 
 
-def notebooks(trials: int, bias_trials: int = 10) -> dict[str, list]:
-    t, t_bias = str(trials), str(bias_trials)
+def notebooks(trials: int) -> dict[str, list]:
+    t, t_bias = str(trials), str(FIGURES["bias"]["trials"])
     nbs = {}
     for fig, title, shows, labels, example in LEARNING_CURVES:
         nbs[fig] = curves(

@@ -78,7 +78,8 @@ def test_bad_parameters_name_the_parameter(changes, name):
 
 
 def test_figure_name_says_what_differs():
-    base = dict(tasks=("point-mass", "arm-push"), models=(), F=0, trials=10, seed=100)
+    base = dict(tasks=("point-mass", "arm-push"), models=(), F=0, trials=3, seed=100)
     assert bias.figure_name({**base, "preset": "revised"}) == "bias"
     assert bias.figure_name({**base, "preset": "revised", "F": 5}) == "bias-F5"
     assert bias.figure_name({**base, "preset": "fast"}) == "bias-presetfast"
+    assert bias.figure_name({**base, "preset": "revised", "trials": 5}) == "bias-trials5"

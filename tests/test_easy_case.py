@@ -1,0 +1,49 @@
+"""The easy case: with the true simulator as the dynamics model (the ``oracle``, no model
+bias), the model-based methods must find the optimum, and the acquisition must never pick
+the next experiment because it was flat (issue 13). Settings: the ``revised`` preset."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+
+from mbmf.config import PRESETS, Config
+from mbmf.envs.point_mass import REFERENCE_THETA
+from mbmf.loop import run_trial
+from mbmf.model_cost import ModelCost, draw_common_noise
+from mbmf.models import make_model
+from mbmf.policy_search import search
+from mbmf.task import make_task, rollout
+
+OPTIMUM = rollout(make_task("point-mass"), REFERENCE_THETA, seed=0).cost  # 21.30
+WITHIN = 1.05 * OPTIMUM
+REVISED = PRESETS["revised"]
+
+
+def test_the_policy_search_finds_the_optimum_of_the_true_cost():
+    # MB's search at the revised settings (DIRECT, then polishing), on J_L = J.
+    cfg = Config(task="point-mass", method="mb", model="oracle", **REVISED)
+    task = make_task("point-mass")
+    J_L = ModelCost(task, make_model(cfg), draw_common_noise(np.random.default_rng(0), 50, 1, 4))
+    res = search(J_L, task.theta_low, task.theta_high, cfg.direct_maxfun, cfg.polish)
+    assert res.fun <= WITHIN
+    assert rollout(task, res.x, seed=0).cost == pytest.approx(res.fun, rel=1e-9)
+    # DIRECT alone, the 0.1 search, does not get there (25-28 in the measurements).
+    alone = search(J_L, task.theta_low, task.theta_high, cfg.direct_maxfun, 0)
+    assert alone.fun > WITHIN
+
+
+def test_mbmf_with_the_oracle_reaches_the_optimum_and_never_falls_back(caplog):
+    cfg = Config(
+        task="point-mass", method="mbmf", F=10, model="oracle", iterations=6, seed=100, **REVISED
+    )
+    with caplog.at_level(logging.WARNING, logger="mbmf.acquisition"):
+        result = run_trial(cfg)
+    assert result.final_cost <= WITHIN
+    assert not [r for r in caplog.records if "flat" in r.getMessage()]
+    thetas = np.array([r.theta for r in result.records])
+    assert not np.any(np.all(thetas == 0.0, axis=1))  # never the box centre
+    for r in result.records[cfg.n_init :]:  # the prior is the true cost
+        assert r.model_cost == pytest.approx(r.cost, rel=1e-9)
