@@ -47,3 +47,28 @@ def test_mbmf_with_the_oracle_reaches_the_optimum_and_never_falls_back(caplog):
     assert not np.any(np.all(thetas == 0.0, axis=1))  # never the box centre
     for r in result.records[cfg.n_init :]:  # the prior is the true cost
         assert r.model_cost == pytest.approx(r.cost, rel=1e-9)
+
+
+def test_surface_at_the_proposals_of_a_short_mbmf_trial(monkeypatch):
+    # The learned model (a short MBMF trial, revised settings): at every proposal the
+    # surface's posterior mean is a possible cost (costs are sums of squared distances,
+    # >= 0) and no fit ends with every hyperparameter at a bound.
+    import mbmf.loop as loop
+
+    seen = []
+    real = loop.propose
+
+    def spy(surface, *args, **kwargs):
+        theta, res = real(surface, *args, **kwargs)
+        seen.append((surface, np.asarray(theta)))
+        return theta, res
+
+    monkeypatch.setattr(loop, "propose", spy)
+    settings = {**REVISED, "polish": 200, "direct_maxfun": 100, "gp_max_points": 200}
+    cfg = Config(task="point-mass", method="mbmf", F=2, iterations=4, seed=101, **settings)
+    run_trial(cfg)
+    assert len(seen) == 4
+    for surface, theta in seen:
+        mean, _ = surface.predict(theta[None])
+        assert mean[0] >= 0.0
+        assert len(surface.at_bounds) < 3
