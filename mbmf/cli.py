@@ -10,12 +10,18 @@
 Every setting of :class:`mbmf.config.Config` has an option (defaults: ``Config``'s, or those
 of ``--preset``, :data:`mbmf.config.PRESETS`; an option given explicitly wins).
 Invalid input is reported as ``mbmf: error: ...`` on stderr with exit status 2, before
-anything is computed or written.
+anything is computed or written. A stored trial file that is not a well-formed trial is
+named on stderr (``mbmf: warning: ...``): ``mbmf run`` and ``mbmf reproduce`` recompute the
+trial and keep the file as ``*.corrupt``; ``mbmf status`` lists it as unreadable (not counted
+as stored) and exits with status 1. Output to a closed pipe (``mbmf status | head``) ends
+quietly with status 141.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
+import math
 import os
 import shutil
 import sys
@@ -119,8 +125,19 @@ def build_parser() -> argparse.ArgumentParser:
         default=defaults["method"],
         help=f"one of {', '.join(METHODS)} (default %(default)s)",
     )
-    run.add_argument("--F", type=int, default=defaults["F"], help="MBMF: refit period")
-    run.add_argument("--K", type=int, default=defaults["K"], help="MB+MF: MB iterations")
+    # Not given: Config's default; given with a method that does not use it: an error.
+    run.add_argument(
+        "--F",
+        type=int,
+        default=argparse.SUPPRESS,
+        help=f"MBMF: refit period, at most --iterations (default {defaults['F']})",
+    )
+    run.add_argument(
+        "--K",
+        type=int,
+        default=argparse.SUPPRESS,
+        help="MB+MF: MB iterations, 1 <= K < --iterations",
+    )
     run.add_argument("--trials", type=int, default=30, help="number of trials (default 30)")
     run.add_argument("--seed-start", type=int, default=0, help="seed of the first trial")
     for name, default in defaults.items():
@@ -166,13 +183,29 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_WARNING_LOGGERS = ("mbmf.results", "mbmf.experiments")
+"""Loggers whose warnings (e.g. an unreadable stored trial) read ``mbmf: warning: ...``."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; return the exit status (0 ok, 1 failed trials, 2 bad input)."""
-    parser = build_parser()
+    """Run the command line; return the exit status (0 ok, 1 failed trials or unreadable
+    stored files, 2 bad input, 130 interrupted, 141 output pipe closed)."""
     try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:  # argparse has printed its message (or --help)
-        return int(exc.code or 0)
+        parser = build_parser()
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as exc:  # argparse has printed its message (or --help)
+            return int(exc.code or 0)
+        with _warnings_on_stderr():
+            code = _dispatch(args)
+        sys.stdout.flush()  # here, so that a closed pipe is caught below
+        return code
+    except BrokenPipeError:  # e.g. mbmf status | head: the reader has what it wanted
+        _silence_stdout()
+        return 141
+
+
+def _dispatch(args) -> int:
     from mbmf.config import ConfigError
     from mbmf.experiments import SchedulerError, SweepError
     from mbmf.results import ResultStoreError
@@ -190,18 +223,64 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
+class _warnings_on_stderr:
+    """Warnings of the store and the sweeps as ``mbmf: warning: ...`` on stderr."""
+
+    def __enter__(self):
+        self.handler = logging.StreamHandler(sys.stderr)
+        self.handler.setFormatter(logging.Formatter("mbmf: warning: %(message)s"))
+        self.handler.setLevel(logging.WARNING)
+        self.saved = []
+        for name in _WARNING_LOGGERS:
+            logger = logging.getLogger(name)
+            self.saved.append((logger, logger.propagate))
+            logger.addHandler(self.handler)
+            logger.propagate = False
+        return self
+
+    def __exit__(self, *exc):
+        for logger, propagate in self.saved:
+            logger.removeHandler(self.handler)
+            logger.propagate = propagate
+        return False
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so that the flush at exit does not fail again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):  # e.g. a captured stdout without a file
+        pass
+
+
 # ------------------------------------------------------------------ commands
 def _store(args):
     from mbmf.results import ResultStore
 
+    if args.results is not None and not args.results.strip():
+        raise _UsageError(
+            "--results is empty; name a folder (the current one is '.') or leave it out"
+        )
     return ResultStore(args.results)
 
 
 def _check_parallel(args) -> None:
+    from mbmf.experiments import SchedulerError, check_scheduler_address
+
     if args.jobs < 1 and args.jobs != -1:
         raise _UsageError(f"--jobs must be a positive integer or -1; got {args.jobs}")
-    if args.connect_timeout <= 0:
-        raise _UsageError(f"--connect-timeout must be positive; got {args.connect_timeout}")
+    if not math.isfinite(args.connect_timeout) or args.connect_timeout <= 0:
+        raise _UsageError(
+            f"--connect-timeout must be a positive finite number of seconds; "
+            f"got {args.connect_timeout}"
+        )
+    if args.scheduler is not None:
+        try:
+            check_scheduler_address(args.scheduler)
+        except SchedulerError as err:
+            raise _UsageError(f"--scheduler: {err}") from None
 
 
 def _client(args):
@@ -228,6 +307,7 @@ def _run(args) -> int:
     configs = [
         Config(seed=s, **settings) for s in range(args.seed_start, args.seed_start + args.trials)
     ]
+    _check_method_options(args, configs[0])
     store = _store(args)
     store.check_writable()
     client = _client(args)
@@ -248,6 +328,24 @@ def _run(args) -> int:
         f"{np.mean(finals):.2f} ± {std} (mean ± std over {len(finals)} trials)"
     )
     return 0
+
+
+def _check_method_options(args, cfg) -> None:
+    """``--F`` and ``--K`` given explicitly must be used by the method, and in range."""
+    if hasattr(args, "F"):
+        if cfg.method != "mbmf":
+            raise _UsageError(
+                f"--F is the refit period of MBMF; --method {cfg.method} does not use it"
+            )
+        if args.F > cfg.iterations:
+            raise _UsageError(
+                f"--F {args.F} is larger than the iterations ({cfg.iterations}): the model "
+                "would never be refitted"
+            )
+    if hasattr(args, "K") and cfg.method != "mb+mf":
+        raise _UsageError(
+            f"--K is the number of MB iterations of MB+MF; --method {cfg.method} does not use it"
+        )
 
 
 _NAMED_BY_LABEL = {"task", "method", "K", "F", "seed", "iterations"}
@@ -276,6 +374,7 @@ def _status(args) -> int:
     settings = preset_settings(args.preset)
     named = _set_name(args.preset)
     store = _store(args)
+    store.check_readable()
     stored = store.configs()
     print(f"results folder: {_display(store.root)} (mbmf {store.version})")
     print(f"stored trials: {len(stored)}")
@@ -343,11 +442,39 @@ def _status(args) -> int:
             f"\n{sum(versions.values())} stored trial(s) of other package versions are "
             f"ignored ({listed}); they are not loaded"
         )
-    outdated = [s for s in stale if s.reason != "other package version"]
+    outdated = [s for s in stale if s.reason not in ("other package version", "unreadable")]
     if outdated:
-        print(f"{len(outdated)} stored file(s) ignored as unreadable or outdated:")
+        print(f"{len(outdated)} stored file(s) ignored as outdated:")
         for s in outdated[:10]:
             print(f"  {_display(s.path)}: {s.reason}")
+    corrupt = store.corrupt_files()
+    if corrupt:
+        print(
+            f"\n{len(corrupt)} unreadable file(s) set aside earlier as *.corrupt (not loaded), "
+            f"e.g. {_display(corrupt[0])}"
+        )
+    leftovers = store.stale_temporaries()
+    if leftovers:
+        print(
+            f"\n{len(leftovers)} temporary file(s) of interrupted writes, older than a day "
+            "(never read; they can be deleted):"
+        )
+        for p in leftovers[:10]:
+            print(f"  {_display(p)}")
+    unreadable = [s for s in stale if s.reason == "unreadable"]
+    if unreadable:
+        print(
+            f"\n{len(unreadable)} stored file(s) are unreadable and not counted as stored "
+            "(mbmf run / reproduce recompute them, keeping each file as *.corrupt):"
+        )
+        for s in unreadable:
+            print(f"  {_display(s.path)}: {s.detail}")
+        sys.stdout.flush()
+        print(
+            f"mbmf: warning: {len(unreadable)} unreadable stored trial file(s), listed above",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import hashlib
+import logging
 import os
 from collections import deque
 from collections.abc import Iterable, Sequence
@@ -23,7 +24,7 @@ import pandas as pd
 
 from mbmf.config import METHODS, Config, ConfigError
 from mbmf.loop import TrialResult, run_trial
-from mbmf.results import ResultStore, canonical_json, results_frame
+from mbmf.results import CorruptResultError, ResultStore, canonical_json, results_frame
 
 __all__ = [
     "OPTIMAL_BUDGET",
@@ -47,6 +48,8 @@ __all__ = [
     "setting_differences",
     "summary_table",
 ]
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -247,19 +250,71 @@ def _check_workers(client) -> None:
         )
 
 
-def connect(scheduler: str, timeout: float = 10.0):
-    """A ``distributed.Client`` of the scheduler at ``scheduler`` (e.g. ``tcp://host:8786``).
+def check_scheduler_address(scheduler: str) -> str:
+    """Check the form of a dask scheduler address before connecting; return it.
+
+    What dask accepts (:func:`distributed.comm.parse_address`): ``[SCHEME://]HOST:PORT``
+    with a registered scheme (``tcp`` if none; ``tls``, ``ws``, ``wss``, ``ucx``), a host and
+    a port in 1..65535; or ``inproc://...``.
 
     Raises:
-        SchedulerError: dask.distributed is missing, or the scheduler was not reached
-            within ``timeout`` seconds.
+        SchedulerError: the address is malformed (or dask.distributed is missing).
     """
     try:
-        from distributed import Client
+        from distributed.comm import parse_address
+        from distributed.comm.addressing import parse_host_port
+        from distributed.comm.registry import backends
     except ImportError as err:
         raise SchedulerError(
             "dask.distributed is not installed (pip install 'mbmf[dask]')"
         ) from err
+    expected = "expected SCHEME://HOST:PORT, e.g. tcp://127.0.0.1:8786"
+    if not isinstance(scheduler, str) or not scheduler.strip():
+        raise SchedulerError(f"empty dask scheduler address ({expected})")
+    try:
+        scheme, location = parse_address(scheduler)
+        if scheme not in backends:
+            raise ValueError(f"unknown scheme {scheme!r}; dask knows {', '.join(backends)}")
+        if scheme != "inproc":
+            host, port = parse_host_port(location)
+            if not host:
+                raise ValueError("no host")
+            if not 1 <= int(port) <= 65535:
+                raise ValueError(f"port {port} is not in 1..65535")
+    except (ValueError, TypeError) as err:
+        raise SchedulerError(
+            f"{scheduler!r} is not a dask scheduler address ({err}; {expected})"
+        ) from None
+    return scheduler
+
+
+def check_timeout(timeout: float, what: str = "timeout") -> float:
+    """``timeout`` as a float if it is a positive finite number of seconds.
+
+    Raises:
+        SchedulerError: otherwise (``nan``, ``inf``, zero, negative, not a number).
+    """
+    try:
+        value = float(timeout)
+    except (TypeError, ValueError):
+        value = float("nan")
+    if isinstance(timeout, bool) or not np.isfinite(value) or value <= 0:
+        raise SchedulerError(f"{what} must be a positive finite number of seconds; got {timeout!r}")
+    return value
+
+
+def connect(scheduler: str, timeout: float = 10.0):
+    """A ``distributed.Client`` of the scheduler at ``scheduler`` (e.g. ``tcp://host:8786``).
+
+    Raises:
+        SchedulerError: dask.distributed is missing, the address is malformed
+            (:func:`check_scheduler_address`) or ``timeout`` is not a positive finite number,
+            or the scheduler was not reached within ``timeout`` seconds.
+    """
+    check_scheduler_address(scheduler)
+    timeout = check_timeout(timeout, "the scheduler connection timeout")
+    from distributed import Client
+
     try:
         return Client(scheduler, timeout=timeout, set_as_default=False)
     except Exception as err:  # noqa: BLE001  (OSError, TimeoutError, ValueError, ...)
@@ -310,7 +365,7 @@ def run_sweep(
         unique.setdefault(store.key(c), c)
     done: dict[str, TrialResult] = {}
     for k, c in unique.items():
-        stored = store.load(c)
+        stored = _load_or_set_aside(store, c)
         if stored is not None:
             done[k] = stored
     todo = [c for k, c in unique.items() if k not in done]
@@ -324,7 +379,7 @@ def run_sweep(
         else:
             backend = _Dask(scheduler, owned=False)
     elif jobs > 1:
-        backend = _Loky(jobs)
+        backend = _Loky(min(jobs, n_work))  # no more workers than trials
     else:
         backend = _Serial(progress)
 
@@ -367,6 +422,18 @@ def run_sweep(
     return [done[store.key(c)] for c in configs]
 
 
+def _load_or_set_aside(store: ResultStore, config: Config) -> TrialResult | None:
+    """The stored trial of ``config``; ``None`` if missing. An unreadable file is renamed
+    ``*.corrupt`` (kept, not deleted) with a logged warning naming it: the trial is then
+    missing, and recomputed."""
+    try:
+        return store.load(config, strict=True)
+    except CorruptResultError as err:
+        aside = store.set_aside(err.path)
+        log.warning("%s; it is recomputed (the file is kept as %s)", err, aside.name)
+        return None
+
+
 def _check_jobs(jobs: int) -> int:
     if isinstance(jobs, bool) or not isinstance(jobs, int) or (jobs < 1 and jobs != -1):
         raise ConfigError(f"jobs must be a positive integer or -1 (every CPU); got {jobs!r}")
@@ -393,7 +460,7 @@ def _plan(todo: list[Config], store: ResultStore, done: dict[str, TrialResult]):
             ready.append((c, pk))
             continue
         if pk not in todo_keys and pk not in extra:
-            stored = store.load(p)
+            stored = _load_or_set_aside(store, p)
             if stored is not None:
                 done[pk] = stored
                 ready.append((c, pk))

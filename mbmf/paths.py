@@ -27,13 +27,31 @@ def notebooks_dir() -> Path:
 
 def figures_dir() -> Path:
     """Where figures are written (created on demand)."""
-    path = Path(os.environ.get("MBMF_FIGURES", ROOT / "figures"))
+    path = _from_environment("MBMF_FIGURES", ROOT / "figures")
     path.mkdir(parents=True, exist_ok=True)
     return path
 
 
 def results_dir() -> Path:
-    """Where trial results are stored (created on demand)."""
-    path = Path(os.environ.get("MBMF_RESULTS", ROOT / "results"))
+    """Where trial results are stored (created on demand).
+
+    Raises:
+        ValueError: ``MBMF_RESULTS`` is set but empty.
+        NotADirectoryError: the path exists and is not a folder.
+    """
+    path = _from_environment("MBMF_RESULTS", ROOT / "results")
+    if path.exists() and not path.is_dir():
+        raise NotADirectoryError(20, "Not a directory", str(path))
     path.mkdir(parents=True, exist_ok=True)
     return path
+
+
+def _from_environment(name: str, default: Path) -> Path:
+    """The folder named by the environment variable ``name``, else ``default``. Set but
+    empty is an error: it would be the current folder, which is never used."""
+    value = os.environ.get(name)
+    if value is None:
+        return default
+    if not value.strip():
+        raise ValueError(f"{name} is set but empty; unset it (default {default}) or name a folder")
+    return Path(value)

@@ -15,7 +15,9 @@ import mbmf.experiments as experiments
 from mbmf.cli import main
 from mbmf.config import Config
 from mbmf.experiments import PaperSet
+from mbmf.loop import TrialResult
 from mbmf.results import ResultStore
+from mbmf.task import make_task
 
 TINY_ARGS = [
     "--iterations",
@@ -38,6 +40,22 @@ TINY_ARGS = [
 
 def run(args, results) -> list[str]:
     return ["run", *TINY_ARGS, *args, "--results", str(results)]
+
+
+def as_trial_of(trial: TrialResult, config: Config) -> TrialResult:
+    """``trial``'s records stretched into a well-formed trial of ``config`` (n_init +
+    iterations records, the task's number of parameters), for tests of the bookkeeping
+    (the numbers do not matter)."""
+    from dataclasses import replace
+
+    init = [r for r in trial.records if r.iteration == 0]
+    rest = [r for r in trial.records if r.iteration > 0]
+    theta = (0.0,) * make_task(config.task).n_params
+    records = [replace(init[i % len(init)], theta=theta) for i in range(config.n_init)]
+    records += [
+        replace(rest[i % len(rest)], iteration=i + 1, theta=theta) for i in range(config.iterations)
+    ]
+    return TrialResult(config=config, records=records)
 
 
 def files_under(path) -> list:
@@ -65,8 +83,20 @@ def free_port() -> int:
         (["--method", "pilco"], "method must be one of"),
         (["--particles", "0"], "n_particles must be at least 1"),
         (["--jobs", "0"], "--jobs must be"),
-        (["--preset", "turbo"], "preset must be one of paper, fast; got 'turbo'"),
+        (["--preset", "turbo"], "preset must be one of paper, fast, revised; got 'turbo'"),
         (["--gp-fit", "torch"], "gp_fit must be 'gpy' or 'numpy'; got 'torch'"),
+        # An explicit option the method does not use, or out of range.
+        (["--method", "mf", "--F", "3"], "--F is the refit period of MBMF; --method mf does not"),
+        (["--method", "mb", "--F", "1"], "--F is the refit period of MBMF; --method mb does not"),
+        (["--method", "mbmf", "--K", "2"], "--K is the number of MB iterations of MB+MF"),
+        (["--F", "3"], "--F 3 is larger than the iterations (2)"),
+        # Empty results path, malformed scheduler address, non-finite time-outs.
+        (["--scheduler", "garbage"], "--scheduler: 'garbage' is not a dask scheduler address"),
+        (["--scheduler", "tcp://host"], "missing port number"),
+        (["--scheduler", "foo://h:1"], "unknown scheme 'foo'"),
+        (["--scheduler", "tcp://h:99999"], "port 99999 is not in 1..65535"),
+        (["--connect-timeout", "nan"], "--connect-timeout must be a positive finite number"),
+        (["--connect-timeout", "inf"], "--connect-timeout must be a positive finite number"),
     ],
 )
 def test_bad_input_is_refused(args, message, tmp_path, capsys):
@@ -153,8 +183,7 @@ def test_run_with_a_preset_takes_explicit_options_over_it(tmp_path, capsys):
     from mbmf.experiments import paper_configs
 
     store = ResultStore(results)
-    trial = store.load(cfg)
-    trial.config = paper_configs("arm-push", trials=1, **PRESETS["fast"])[0]
+    trial = as_trial_of(store.load(cfg), paper_configs("arm-push", trials=1, **PRESETS["fast"])[0])
     store.save(trial)
     assert main(["status", "--results", str(results)]) == 0
     out = capsys.readouterr().out
@@ -165,8 +194,8 @@ def test_run_with_a_preset_takes_explicit_options_over_it(tmp_path, capsys):
 def test_status_counts_paper_trials(tmp_path, capsys, monkeypatch):
     store = ResultStore(tmp_path)
     cfg = experiments.paper_configs("point-mass", trials=1)[0]  # MF seed 0
-    fake = experiments.run_trial(Config(**{**cfg.to_dict(), **dict(iterations=2)}))
-    fake.config = cfg  # stored under the paper configuration (the records do not matter)
+    tiny = experiments.run_trial(Config(**{**cfg.to_dict(), **dict(iterations=2)}))
+    fake = as_trial_of(tiny, cfg)  # stored under the paper configuration
     store.save(fake)
     assert main(["status", "--results", str(tmp_path)]) == 0
     out = capsys.readouterr().out
@@ -175,8 +204,7 @@ def test_status_counts_paper_trials(tmp_path, capsys, monkeypatch):
     assert re.search(r"about [0-9.]+ core-hours .*; 480 more trial\(s\) of configurations", out)
     # Trials outside the paper set are listed with the settings that set them apart.
     for changes in (dict(iterations=2), dict(surface_lengthscale_prior=0, n_particles=7)):
-        fake.config = cfg.replace(**changes)
-        store.save(fake)
+        store.save(as_trial_of(tiny, cfg.replace(**changes)))
     assert main(["status", "--results", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "stored trials: 3" in out
@@ -317,3 +345,147 @@ def test_python_dash_m(tmp_path):
     )
     assert bad.returncode == 2 and bad.stderr.startswith("mbmf: error: F must be at least 1")
     assert not (tmp_path / "r").exists()
+
+
+# ------------------------------------------------------------------ the issue's bad inputs
+def _rewrite(path, edit) -> None:
+    import gzip
+    import json
+
+    doc = json.loads(gzip.decompress(path.read_bytes()))
+    doc = edit(doc) or doc
+    path.write_bytes(gzip.compress(json.dumps(doc).encode()))
+
+
+@pytest.mark.parametrize(
+    "edit, reason",
+    [
+        (lambda d: d["records"].__setitem__("cost", ["abc"]), "records.cost has 1 value(s)"),
+        (lambda d: d["config"].__setitem__("iterations", "two"), "config: iterations must be"),
+        (lambda d: [d], "the document is a list, not an object"),
+        (lambda d: d.__setitem__("n_records", 1), "n_records is 1, but a trial of"),
+    ],
+    ids=["cost-string", "iterations-string", "list", "n_records-1"],
+)
+def test_malformed_stored_trial_in_status_and_run(edit, reason, tmp_path, capsys):
+    results = tmp_path / "results"
+    args = ["--method", "mf", "--trials", "2"]
+    assert main(run(args, results)) == 0
+    store = ResultStore(results)
+    good, bad = sorted(store.configs(), key=lambda c: c.seed)
+    before = comparable_of(store, good)
+    path = store.path(bad)
+    _rewrite(path, edit)
+    data = path.read_bytes()
+    capsys.readouterr()
+    # status: listed as unreadable with its path and the reason, not counted; status 1.
+    assert main(["status", "--results", str(results)]) == 1
+    out, err = capsys.readouterr()
+    assert "stored trials: 1" in out
+    assert "1 stored file(s) are unreadable and not counted as stored" in out
+    assert re.search(rf"^  .*{re.escape(path.name)}: .*{re.escape(reason)}", out, re.M)
+    assert "mbmf: warning: 1 unreadable stored trial file(s)" in err and "Traceback" not in err
+    assert path.read_bytes() == data
+    # run: named on stderr, recomputed, the bad file kept as *.corrupt; status 0.
+    assert main(run(args, results)) == 0
+    out, err = capsys.readouterr()
+    assert "stored 2 trials (1 new)" in out
+    assert err.startswith("mbmf: warning: ") and str(path) in err and reason in err
+    assert "mbmf: error" not in err and "Traceback" not in err
+    assert path.with_name(path.name + ".corrupt").read_bytes() == data
+    assert comparable_of(store, good) == before  # the good trial is untouched
+    assert main(["status", "--results", str(results)]) == 0
+    out = capsys.readouterr().out
+    assert "stored trials: 2" in out and "1 unreadable file(s) set aside earlier" in out
+
+
+def comparable_of(store, config):
+    from mbmf.results import comparable
+
+    return comparable(store.load(config, strict=True), timings=True)
+
+
+def test_empty_results_path_is_refused(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for argv in (
+        ["run", *TINY_ARGS, "--method", "mf", "--trials", "1", "--results", ""],
+        ["status", "--results", ""],
+        ["reproduce", "--results", "", "--no-notebooks"],
+    ):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("mbmf: error: --results is empty"), err
+    monkeypatch.setenv("MBMF_RESULTS", "")
+    for argv in (["run", *TINY_ARGS, "--method", "mf", "--trials", "1"], ["status"]):
+        assert main(argv) == 2
+        assert capsys.readouterr().err.startswith("mbmf: error: MBMF_RESULTS is set but empty")
+    assert list(tmp_path.iterdir()) == []  # nothing written in the current folder
+
+
+def test_status_of_a_file_is_an_error(tmp_path, capsys, monkeypatch):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    assert main(["status", "--results", str(blocker)]) == 2
+    assert "mbmf: error: the results folder" in capsys.readouterr().err
+    monkeypatch.setenv("MBMF_RESULTS", str(blocker))
+    assert main(["status"]) == 2
+    assert "is not a folder" in capsys.readouterr().err
+    assert blocker.read_text() == "x"
+
+
+def test_malformed_scheduler_address_fails_at_once(tmp_path, capsys):
+    results = tmp_path / "results"
+    t0 = time.perf_counter()
+    assert main(run(["--scheduler", "garbage"], results)) == 2
+    assert time.perf_counter() - t0 < 5
+    err = capsys.readouterr().err
+    assert err.startswith("mbmf: error: --scheduler: 'garbage' is not a dask scheduler address")
+    assert "Exception ignored" not in err and "Traceback" not in err
+    assert files_under(results) == []
+    with pytest.raises(experiments.SchedulerError, match="positive finite"):
+        experiments.connect("tcp://127.0.0.1:1", float("nan"))
+
+
+def test_jobs_are_capped_at_the_number_of_trials(tmp_path, capsys, monkeypatch):
+    started = []
+
+    class FakeLoky(experiments._Serial):
+        def __init__(self, jobs):
+            started.append(jobs)
+            super().__init__(progress=False)
+
+    monkeypatch.setattr(experiments, "_Loky", FakeLoky)
+    assert main(run(["--method", "mf", "--trials", "1", "--jobs", "6"], tmp_path / "r")) == 0
+    assert main(run(["--method", "mf", "--trials", "3", "--jobs", "2"], tmp_path / "r")) == 0
+    assert started == [1, 2]  # one new trial, then two
+
+
+def test_status_reports_old_temporary_files(tmp_path, capsys):
+    import os
+
+    old = tmp_path / "point-mass" / "mf" / ".tmp-000-abc.json.gz.x"
+    old.parent.mkdir(parents=True)
+    old.write_bytes(b"")
+    os.utime(old, (time.time() - 3 * 86400,) * 2)
+    assert main(["status", "--results", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "1 temporary file(s) of interrupted writes, older than a day" in out
+    assert old.name in out and old.exists()
+
+
+def test_closed_output_pipe_ends_quietly(tmp_path):
+    import os
+
+    read, write = os.pipe()
+    os.close(read)  # the reader is gone (mbmf status | head, after head exits)
+    try:
+        out = subprocess.run(
+            [sys.executable, "-m", "mbmf", "status", "--results", str(tmp_path)],
+            stdout=write,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        os.close(write)
+    assert out.returncode == 141 and out.stderr == ""

@@ -5,6 +5,7 @@ from __future__ import annotations
 import gzip
 import json
 import math
+import re
 from dataclasses import fields
 
 import pytest
@@ -13,8 +14,10 @@ import mbmf
 from mbmf.config import Config, ConfigError
 from mbmf.loop import IterationRecord, TrialResult, run_trial
 from mbmf.results import (
+    CorruptResultError,
     ResultStore,
     ResultStoreError,
+    TrialFormatError,
     canonical_json,
     comparable,
     config_key,
@@ -38,7 +41,7 @@ def _record(i: int, cost: float, best: float, **kw) -> IterationRecord:
     base = dict(
         iteration=i,
         phase="init" if i == 0 else "mbmf",
-        theta=(0.1 + 0.2, -0.0, 1e-300, 123456.789012345678),
+        theta=(0.1 + 0.2, -0.0, 1e-300, 123456.789012345678, 5e-324, -1.5, 2.0**60, 0.0),
         cost=cost,
         best_cost=best,
         model_cost=float("nan"),
@@ -57,7 +60,8 @@ def _record(i: int, cost: float, best: float, **kw) -> IterationRecord:
 
 
 def handmade_trial() -> TrialResult:
-    """A trial with NaN costs, a diverged run, awkward floats and an infinite value."""
+    """A trial with NaN costs, a diverged run, awkward floats and an infinite value (a
+    well-formed point-mass trial: 8 policy parameters, n_init + iterations records)."""
     cfg = Config(task="point-mass", method="mbmf", F=5, seed=3, **TINY)
     records = [
         _record(0, 12.345678901234567, 12.345678901234567),
@@ -246,3 +250,179 @@ def test_frame(tmp_path):
     assert list(sub["best_cost"]) == [r.best_cost for r in trials[1].records]
     assert len(results_frame([])) == 0
     assert len(store.to_frame([trials[0].config])) == TINY["n_init"] + TINY["iterations"]
+
+
+# ------------------------------------------------------------------ malformed stored trials
+def _edit(doc: dict, change: str):
+    """Apply one edit (a name of MALFORMED) to a stored trial document; return the new doc."""
+    r = doc["records"]
+    if change == "cost-string":
+        r["cost"] = ["abc"]
+    elif change == "cost-null":
+        r["cost"][1] = None
+    elif change == "n_records-string":
+        doc["n_records"] = "five"
+    elif change == "records-missing":
+        del doc["records"]
+    elif change == "format-string":
+        doc["format"] = "1"
+    elif change == "document-list":
+        return [doc]
+    elif change == "config-list":
+        doc["config"] = list(doc["config"].items())
+    elif change == "theta-scalar":
+        r["theta"][0] = 0.5
+    elif change == "iterations-string":
+        doc["config"]["iterations"] = "two"
+    elif change == "truncated":
+        doc["n_records"] = 1
+        for name in r:
+            r[name] = r[name][:1]
+    elif change == "theta-length":
+        r["theta"][2] = r["theta"][2][:3]
+    elif change == "iteration-fraction":
+        r["iteration"][2] = 0.5
+    elif change == "theta-nan":
+        r["theta"][1][0] = float("nan")
+    elif change == "cost-nan-not-diverged":
+        r["cost"][2] = float("nan")
+    elif change == "refit-int":
+        r["model_refit"][0] = 1
+    return doc
+
+
+MALFORMED = {
+    "cost-string": "records.cost has 1 value(s), but n_records is 4",
+    "cost-null": "records.cost[1] must be a number, got null",
+    "n_records-string": 'n_records must be an integer, got "five"',
+    "records-missing": "the document has no 'records'",
+    "format-string": 'unknown result format "1" (expected 1)',
+    "document-list": "the document is a list, not an object",
+    "config-list": "config must be an object, got a list",
+    "theta-scalar": "records.theta[0] must be a list of the 8 policy parameters of point-mass, "
+    "got 0.5",
+    "iterations-string": "config: iterations must be an integer, got 'two' (str)",
+    "truncated": "n_records is 1, but a trial of n_init + iterations = 2 + 2 has 4 records",
+    "theta-length": "records.theta[2] must be a list of the 8 policy parameters of point-mass, "
+    "got 3 value(s)",
+    "iteration-fraction": "records.iteration[2] must be an integer, got 0.5",
+    "theta-nan": "records.theta[1][0] must be a finite number, got NaN",
+    "cost-nan-not-diverged": "records.cost[2] is NaN but records.diverged[2] is false",
+    "refit-int": "records.model_refit[0] must be true or false, got 1",
+}
+
+
+@pytest.fixture(scope="module")
+def two_trials():
+    return tiny_trial(seed=0), tiny_trial(seed=1)
+
+
+def _corrupt(store: ResultStore, trial: TrialResult, change: str):
+    path = store.path(trial.config)
+    doc = json.loads(gzip.decompress(path.read_bytes()))
+    path.write_bytes(gzip.compress(json.dumps(_edit(doc, change)).encode()))
+    return path
+
+
+@pytest.mark.parametrize("change", list(MALFORMED))
+def test_malformed_document_is_refused_naming_the_field(change, two_trials):
+    doc = json.loads(json.dumps(trial_to_dict(two_trials[0])))
+    with pytest.raises(TrialFormatError) as info:
+        trial_from_dict(_edit(doc, change))
+    assert MALFORMED[change] in str(info.value)
+
+
+@pytest.mark.parametrize("change", list(MALFORMED))
+def test_malformed_stored_trial_is_unreadable_with_its_path(change, two_trials, tmp_path, caplog):
+    store = ResultStore(tmp_path)
+    bad, good = two_trials
+    store.save(good)
+    path = store.save(bad)
+    _corrupt(store, bad, change)
+    data = path.read_bytes()
+    # Not loaded, not counted as stored; listed as unreadable with its path and reason.
+    assert store.load(bad.config) is None and not store.has(bad.config)
+    assert store.configs() == [good.config]
+    assert store.missing([bad.config, good.config]) == [bad.config]
+    (stale,) = store.stale()
+    assert (stale.path, stale.reason) == (path, "unreadable") and MALFORMED[change] in stale.detail
+    with pytest.raises(CorruptResultError) as info:
+        store.load(bad.config, strict=True)
+    assert str(path) in str(info.value) and MALFORMED[change] in str(info.value)
+    # to_frame skips it with a warning naming the file (or raises, strict=True).
+    caplog.set_level("WARNING", logger="mbmf.results")
+    for configs in (None, [bad.config, good.config]):
+        caplog.clear()
+        frame = store.to_frame(configs)
+        assert set(frame["seed"]) == {1} and len(frame) == len(good.records)
+        assert str(path) in caplog.text and MALFORMED[change] in caplog.text
+        with pytest.raises(CorruptResultError, match=re.escape(str(path))):
+            store.to_frame(configs, strict=True)
+    assert path.read_bytes() == data  # reading never changes or removes it
+
+
+def test_sweep_recomputes_a_malformed_trial_and_keeps_the_file_aside(two_trials, tmp_path, caplog):
+    from mbmf.experiments import run_sweep
+
+    store = ResultStore(tmp_path)
+    bad, good = two_trials
+    store.save(good)
+    path = store.save(bad)
+    _corrupt(store, bad, "truncated")
+    data = path.read_bytes()
+    caplog.set_level("WARNING", logger="mbmf.experiments")
+    results = run_sweep([bad.config, good.config], store, progress=False)
+    assert comparable(results[0]) == comparable(bad) and comparable(results[1]) == comparable(good)
+    assert str(path) in caplog.text and "n_records is 1" in caplog.text
+    aside = path.with_name(path.name + ".corrupt")
+    assert aside.read_bytes() == data  # kept, byte for byte
+    assert comparable(store.load(bad.config, strict=True)) == comparable(bad)
+    assert store.stale() == [] and len(store.corrupt_files()) == 1
+    # A second bad copy does not replace the first one set aside.
+    _corrupt(store, bad, "cost-null")
+    run_sweep([bad.config], store, progress=False)
+    assert aside.read_bytes() == data
+    assert {p.name for p in store.corrupt_files()} == {aside.name, path.name + ".2.corrupt"}
+
+
+def test_not_gzip_or_not_json_is_unreadable_too(two_trials, tmp_path):
+    store = ResultStore(tmp_path)
+    path = store.save(two_trials[0])
+    for data, reason in ((b"not gzip", "not a gzip file"), (gzip.compress(b"{"), "not JSON")):
+        path.write_bytes(data)
+        (stale,) = store.stale()
+        assert stale.reason == "unreadable" and reason in stale.detail
+        with pytest.raises(CorruptResultError, match=reason):
+            store.load(two_trials[0].config, strict=True)
+
+
+def test_empty_results_path_is_refused(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ResultStoreError, match="the results folder is empty"):
+        ResultStore("")
+    monkeypatch.setenv("MBMF_RESULTS", "")
+    with pytest.raises(ResultStoreError, match="MBMF_RESULTS is set but empty"):
+        ResultStore()
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    monkeypatch.setenv("MBMF_RESULTS", str(blocker))
+    with pytest.raises(ResultStoreError, match="is not a folder"):
+        ResultStore()
+    with pytest.raises(ResultStoreError, match="is not a folder"):
+        ResultStore(blocker).check_readable()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]
+
+
+def test_stale_temporary_files_are_listed(two_trials, tmp_path):
+    import os
+    import time
+
+    store = ResultStore(tmp_path)
+    path = store.save(two_trials[0])
+    old = path.parent / ".tmp-001-abc.json.gz.xyz"
+    new = path.parent / ".tmp-002-abc.json.gz.xyz"
+    for p in (old, new):
+        p.write_bytes(b"")
+    os.utime(old, (time.time() - 2 * 86400,) * 2)
+    assert store.stale_temporaries() == [old]
+    assert store.configs() == [two_trials[0].config]
