@@ -22,6 +22,7 @@ from mbmf.paths import ROOT, notebooks_dir
 from mbmf.results import ResultStore
 
 NOTEBOOKS = [
+    "bias",
     "fig1",
     "fig2",
     "fig3",
@@ -71,7 +72,7 @@ def test_check_accepts_and_normalises():
         ({"K": 25, "iterations": 25}, "parameter K (MB+MF's switch point) must be below"),
         ({"Ks": [5, 30], "iterations": 25}, "parameter Ks[1] (MB+MF's switch point) must be below"),
         ({"colour": 1}, "unknown parameter 'colour'"),
-        ({"preset": "turbo"}, "parameter preset must be one of 'paper', 'fast'; got 'turbo'"),
+        ({"preset": "turbo"}, "parameter preset must be one of 'paper', 'fast', 'revised'; got 'turbo'"),
         ({"preset": 1}, "parameter preset must be one of"),
     ],
 )
@@ -277,7 +278,7 @@ def test_notebook_computes_a_setting_that_is_not_stored(tmp_path, monkeypatch):
     monkeypatch.setenv("MBMF_FIGURES", str(tmp_path / "figures"))
     nb = _execute(tmp_path, "fig1", trials=1, iterations=2, F=1, K=1)
     stored = ResultStore(tmp_path / "results").configs()
-    assert sorted(c.label for c in stored) == ["MB", "MB+MF (K=1)", "MBMF (F=1)", "MF"]
+    assert sorted(c.label for c in stored) == ["MB", "MB+MF (K=1)", "MBMF (F=1)", "MF", "Random"]
     assert all(c.iterations == 2 for c in stored)
     assert (tmp_path / "figures" / "fig1-iterations2-F1-K1.png").is_file()
     assert (tmp_path / "figures" / "fig1-iterations2-F1-K1.pdf").is_file()
