@@ -285,4 +285,4 @@ def test_notebook_computes_a_setting_that_is_not_stored(tmp_path, monkeypatch):
     printed = [
         o["text"] for c in nb.cells for o in c.get("outputs", []) if o.get("name") == "stdout"
     ]
-    assert "point-mass, 2 iterations: 4 configurations x 1 trial (seed 0)\n" in printed
+    assert "point-mass, 2 iterations: 5 configurations x 1 trial (seed 0)\n" in printed
