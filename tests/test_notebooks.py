@@ -72,7 +72,10 @@ def test_check_accepts_and_normalises():
         ({"K": 25, "iterations": 25}, "parameter K (MB+MF's switch point) must be below"),
         ({"Ks": [5, 30], "iterations": 25}, "parameter Ks[1] (MB+MF's switch point) must be below"),
         ({"colour": 1}, "unknown parameter 'colour'"),
-        ({"preset": "turbo"}, "parameter preset must be one of 'paper', 'fast', 'revised'; got 'turbo'"),
+        (
+            {"preset": "turbo"},
+            "parameter preset must be one of 'paper', 'fast', 'revised'; got 'turbo'",
+        ),
         ({"preset": 1}, "parameter preset must be one of"),
     ],
 )
