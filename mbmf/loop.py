@@ -27,7 +27,6 @@ from threadpoolctl import threadpool_limits
 
 from mbmf.acquisition import propose
 from mbmf.config import Config
-from mbmf.direct import minimize
 from mbmf.model_cost import ModelCost, draw_common_noise
 from mbmf.models import DynamicsModel, GPDynamics
 from mbmf.policy_search import search
@@ -300,19 +299,17 @@ def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> T
         elif phase == "mb":
             # MB: the policy that minimises the model-based cost, found by DIRECT.
             t0 = time.perf_counter()
-            if config.polish > 0:  # DIRECT, then local polish (also from the best seen)
-                res = search(
-                    J_L,
-                    lo,
-                    hi,
-                    config.direct_maxfun,
-                    config.polish,
-                    starts=_best_thetas(D2_theta, D2_cost, _N_STARTS),
-                    batch=batched,
-                    rng=streams(_POLISH, it),
-                )
-            else:
-                res = minimize(J_L, lo, hi, maxfun=config.direct_maxfun, vol_tol=0.0, batch=batched)
+            # DIRECT, then local polish (also from the best policies seen); polish=0: DIRECT.
+            res = search(
+                J_L,
+                lo,
+                hi,
+                config.direct_maxfun,
+                config.polish,
+                starts=_best_thetas(D2_theta, D2_cost, _N_STARTS),
+                batch=batched,
+                rng=streams(_POLISH, it),
+            )
             theta_new, t_acq = res.x, time.perf_counter() - t0
         else:
             # Line 7: the response surface on D2, prior mean J_L (MBMF) or constant (MF).
@@ -330,18 +327,15 @@ def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> T
             t_surface = time.perf_counter() - t0
             # Line 8: theta' = argmin of the acquisition (maximum expected improvement).
             t0 = time.perf_counter()
-            if config.acquisition == "ei" and config.polish == 0:  # the 0.1 path
-                theta_new, _ = propose(surface, config.direct_maxfun, batch=batched)
-            else:
-                theta_new, _ = propose(
-                    surface,
-                    config.direct_maxfun,
-                    batch=batched,
-                    acquisition=config.acquisition,
-                    polish=config.polish,
-                    starts=_best_thetas(D2_theta, D2_cost, _N_STARTS),
-                    rng=streams(_POLISH, it),
-                )
+            theta_new, _ = propose(
+                surface,
+                config.direct_maxfun,
+                batch=batched,
+                acquisition=config.acquisition,
+                polish=config.polish,
+                starts=_best_thetas(D2_theta, D2_cost, _N_STARTS),
+                rng=streams(_POLISH, it),
+            )
             t_acq = time.perf_counter() - t0
         theta_new = np.clip(theta_new, lo, hi)
         jl, jl_se = (
