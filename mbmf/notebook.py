@@ -309,16 +309,20 @@ FIGURES: dict[str, dict] = {
     "presets": {"compare": "fast", "seed": 0},
     "bias": {"preset": "revised", "tasks": ("point-mass", "arm-push"), "seed": 100, "trials": 3},
 }
-"""The paper's settings of each figure (besides the number of trials; a study of ours that
-is not the paper's, such as ``bias`` on the design seeds, also names its number of trials,
-which ``mbmf reproduce`` uses instead of the paper's 30)."""
+"""The paper's settings of each figure. The number of trials is the paper's 30
+(:data:`mbmf.experiments.PAPER_TRIALS`) unless named: a study of ours that is not the
+paper's, such as ``bias`` on the design seeds, names its own, which ``mbmf reproduce`` uses
+instead."""
 
 
 def figure_name(figure: str, params: dict) -> str:
     """``figure`` (e.g. ``"fig3"``) when ``params`` hold the paper's settings of it
-    (:data:`FIGURES`; the number of trials aside), else ``figure`` followed by the settings
-    that differ (``"fig3-F10"``), so a run with other settings keeps the paper's figure."""
-    paper = FIGURES[figure]
+    (:data:`FIGURES`, with the paper's number of trials unless it names its own), else
+    ``figure`` followed by the settings that differ (``"fig3-F10"``, ``"fig1-trials1"``), so
+    a run with other settings keeps the paper's figure."""
+    from mbmf.experiments import PAPER_TRIALS
+
+    paper = {"trials": PAPER_TRIALS, **FIGURES[figure]}
     parts = []
     for name, value in params.items():
         if name in paper and value != paper[name]:

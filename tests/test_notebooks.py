@@ -110,7 +110,7 @@ def test_configs_of_seeds():
 
 
 def test_figure_name():
-    paper = {"task": "arm-push", "F": 1, "K": 15, "trials": 5}
+    paper = {"task": "arm-push", "F": 1, "K": 15, "trials": 30}
     assert notebook.figure_name("fig3", paper) == "fig3"
     assert notebook.figure_name("fig3", {"task": "arm-push", "F": 10, "K": 15}) == "fig3-F10"
     assert notebook.figure_name("fig6", {"Fs": (2, 8), "seed": 0}) == "fig6-Fs2_8"
@@ -276,16 +276,31 @@ def test_misspelt_parameter_stops_notebook(tmp_path, monkeypatch):
 
 
 def test_notebook_computes_a_setting_that_is_not_stored(tmp_path, monkeypatch):
-    """fig1 with settings nobody stored: the trials are computed, stored and plotted."""
+    """fig1 with settings nobody stored: the trials are computed, stored and plotted (under
+    a name that says so, the number of trials too)."""
     monkeypatch.setenv("MBMF_RESULTS", str(tmp_path / "results"))
     monkeypatch.setenv("MBMF_FIGURES", str(tmp_path / "figures"))
     nb = _execute(tmp_path, "fig1", trials=1, iterations=2, F=1, K=1)
     stored = ResultStore(tmp_path / "results").configs()
     assert sorted(c.label for c in stored) == ["MB", "MB+MF (K=1)", "MBMF (F=1)", "MF", "Random"]
     assert all(c.iterations == 2 for c in stored)
-    assert (tmp_path / "figures" / "fig1-iterations2-F1-K1.png").is_file()
-    assert (tmp_path / "figures" / "fig1-iterations2-F1-K1.pdf").is_file()
+    assert (tmp_path / "figures" / "fig1-trials1-iterations2-F1-K1.png").is_file()
+    assert (tmp_path / "figures" / "fig1-trials1-iterations2-F1-K1.pdf").is_file()
     printed = [
         o["text"] for c in nb.cells for o in c.get("outputs", []) if o.get("name") == "stdout"
     ]
     assert "point-mass, 2 iterations: 5 configurations x 1 trial (seed 0)\n" in printed
+
+
+def test_figure_name_says_the_number_of_trials():
+    """Only another number of trials than the figure's own changes the name: the committed
+    notebooks (30 trials; bias: 3) keep theirs, ``-p trials 1`` does not overwrite them."""
+    paper = {"task": "point-mass", "trials": 30, "iterations": 25, "F": 10, "K": 5, "seed": 0}
+    assert notebook.figure_name("fig1", paper) == "fig1"
+    assert notebook.figure_name("fig1", {**paper, "trials": 1}) == "fig1-trials1"
+    assert notebook.figure_name("fig1", {**paper, "trials": 1000, "F": 5}) == "fig1-trials1000-F5"
+    assert notebook.figure_name("table1", {"trials": 5, "preset": "fast"}) == (
+        "table1-trials5-presetfast"
+    )
+    assert notebook.figure_name("bias", {"trials": 3, "seed": 100}) == "bias"
+    assert notebook.figure_name("bias", {"trials": 30, "seed": 100}) == "bias-trials30"
