@@ -15,28 +15,38 @@ import concurrent.futures as cf
 import hashlib
 import logging
 import os
+import sys
 from collections import deque
-from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, fields
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 import pandas as pd
 
 from mbmf.config import METHODS, Config, ConfigError
 from mbmf.loop import TrialResult, run_trial
-from mbmf.results import CorruptResultError, ResultStore, canonical_json, results_frame
+from mbmf.results import (
+    CorruptResultError,
+    ResultStore,
+    ResultStoreError,
+    canonical_json,
+    results_frame,
+)
 
 __all__ = [
+    "LONG_SWEEP_SECONDS",
     "OPTIMAL_BUDGET",
     "PAPER",
     "PAPER_TRIALS",
     "OptimalPolicy",
     "PaperSet",
     "SchedulerError",
+    "SweepCancelled",
     "SweepError",
     "compute_projection",
     "compute_seconds",
     "connect",
+    "describe_estimate",
     "model_bias",
     "optimal_policy",
     "paired_curves",
@@ -76,6 +86,10 @@ OPTIMAL_BUDGET = 6000
 
 class SchedulerError(RuntimeError):
     """The dask scheduler cannot be reached (or dask.distributed is not installed)."""
+
+
+class SweepCancelled(RuntimeError):
+    """A long sweep was not confirmed (``confirm`` of :func:`run_sweep`); nothing was run."""
 
 
 class SweepError(RuntimeError):
@@ -332,6 +346,7 @@ def run_sweep(
     scheduler=None,
     progress: bool = True,
     connect_timeout: float = 10.0,
+    confirm: Callable[[str], bool] | None = None,
 ) -> list[TrialResult]:
     """Run every configuration not yet stored; return all results in the order of ``configs``.
 
@@ -351,11 +366,19 @@ def run_sweep(
             ``distributed.Client``; if given, the trials run on that cluster.
         progress: show a progress bar of the trials (tqdm, notebook-aware).
         connect_timeout: seconds to wait for the scheduler.
+        confirm: asked, with the estimate, before a sweep estimated at more than
+            :data:`LONG_SWEEP_SECONDS` of compute starts (estimated from the stored trials
+            of the same configurations, :func:`describe_estimate`); returning false cancels
+            it. Without it the estimate is printed on stderr and the sweep goes on (never
+            waiting for an answer, e.g. in a notebook run by papermill).
 
     Raises:
         ResultStoreError: the store cannot be written (checked before anything runs).
         SchedulerError: the scheduler cannot be reached (before anything runs).
-        SweepError: some trials failed (after every other trial has been stored).
+        SweepCancelled: ``confirm`` returned false (nothing was computed).
+        SweepError: some trials failed (after every other trial has been stored); a trial
+            that is not well formed (:func:`mbmf.results.check_trial_dict`) is one of them,
+            and is not stored.
     """
     configs = list(configs)
     jobs = _check_jobs(jobs)
@@ -372,6 +395,9 @@ def run_sweep(
     ready, waiting, n_work = _plan(todo, store, done)
     if n_work == 0:
         return [done[store.key(c)] for c in configs]
+    work = [c for c, _ in ready] + [c for group in waiting.values() for c in group]
+    store.check_writable(work)  # every target folder, before anything is computed
+    _announce(work, done.values(), confirm)
 
     if scheduler is not None:
         if isinstance(scheduler, str):
@@ -401,12 +427,14 @@ def run_sweep(
                 dependents = waiting.pop(key, [])
                 try:
                     result = future.result()
-                except Exception as err:  # noqa: BLE001  (one failed trial; keep going)
+                    store.save(result)  # checked first: a malformed trial is not stored
+                except ResultStoreError:  # the store cannot be written: stop
+                    raise
+                except Exception as err:  # noqa: BLE001  (one failed or malformed trial)
                     failures.append((config, err))
                     failures.extend((d, err) for d in dependents)
                     bar.update(1 + len(dependents))
                     continue
-                store.save(result)
                 done[key] = result
                 ready.extendleft((d, key) for d in reversed(dependents))
                 bar.update()
@@ -420,6 +448,66 @@ def run_sweep(
     if failures:
         raise SweepError(failures)
     return [done[store.key(c)] for c in configs]
+
+
+LONG_SWEEP_SECONDS = 3600.0
+"""Estimated core-seconds above which :func:`run_sweep` announces (or asks about) a sweep."""
+
+
+def _estimate(work: Sequence[Config], stored: Iterable[TrialResult]) -> tuple[float, int]:
+    """``(core-seconds, timed)``: the estimated compute of the trials of ``work`` whose
+    configuration (the seed aside) has a trial in ``stored``, and how many those are."""
+    seconds: dict[Config, list[float]] = {}
+    for r in stored:
+        seconds.setdefault(replace(r.config, seed=0), []).append(compute_seconds(r))
+    total, timed = 0.0, 0
+    for c in work:
+        per = seconds.get(replace(c, seed=0))
+        if per:
+            total += float(np.mean(per))
+            timed += 1
+    return total, timed
+
+
+def describe_estimate(seconds: float, timed: int, unknown: int) -> str:
+    """The compute of missing trials in words: ``seconds`` (core-seconds) for the ``timed``
+    trials estimated from stored trials of their configuration, and ``unknown`` trials of
+    configurations with none stored (their compute is not known; never counted as zero).
+
+    Example: ``"about 2.5 core-hours (1.2 h on 2 cores) for 30 trial(s), from the stored
+    trials of the same configurations"``; with no trial timed, ``"unknown (...)"``.
+    """
+    cores = os.cpu_count() or 1
+    if not timed:
+        return "unknown (no trial of their configurations is stored to estimate it from)"
+    if seconds >= 3600:
+        amount = f"{seconds / 3600:.1f} core-hours ({seconds / 3600 / cores:.1f} h"
+    else:
+        amount = f"{seconds / 60:.1f} core-minutes ({seconds / 60 / cores:.1f} min"
+    text = (
+        f"about {amount} on {cores} cores) for {timed} trial(s), from the stored trials of "
+        "the same configurations"
+    )
+    if unknown:
+        text += (
+            f"; the other {unknown} trial(s) are of configurations with none stored: their "
+            "compute is unknown and not included"
+        )
+    return text
+
+
+def _announce(
+    work: Sequence[Config], stored: Iterable[TrialResult], confirm: Callable[[str], bool] | None
+) -> None:
+    """Print (or ask ``confirm`` about) the estimate of a long sweep; see :func:`run_sweep`."""
+    seconds, timed = _estimate(work, stored)
+    if seconds < LONG_SWEEP_SECONDS:
+        return
+    text = f"{len(work)} trials to compute: " + describe_estimate(seconds, timed, len(work) - timed)
+    if confirm is None:
+        print(f"mbmf: {text}", file=sys.stderr, flush=True)
+    elif not confirm(text):
+        raise SweepCancelled(f"not started: {text}")
 
 
 def _load_or_set_aside(store: ResultStore, config: Config) -> TrialResult | None:

@@ -32,8 +32,9 @@ def figures_dir() -> Path:
     return path
 
 
-def results_dir() -> Path:
-    """Where trial results are stored (created on demand).
+def results_dir(create: bool = True) -> Path:
+    """Where trial results are stored (created on demand, unless ``create`` is false: then
+    a missing folder is returned as it is, e.g. for ``mbmf status``, which only reads).
 
     Raises:
         ValueError: ``MBMF_RESULTS`` is set but empty.
@@ -42,7 +43,8 @@ def results_dir() -> Path:
     path = _from_environment("MBMF_RESULTS", ROOT / "results")
     if path.exists() and not path.is_dir():
         raise NotADirectoryError(20, "Not a directory", str(path))
-    path.mkdir(parents=True, exist_ok=True)
+    if create:
+        path.mkdir(parents=True, exist_ok=True)
     return path
 
 

@@ -462,7 +462,7 @@ class ResultStore:
             from mbmf.paths import results_dir
 
             try:
-                root = results_dir()
+                root = results_dir(create=False)  # created when something is written
             except NotADirectoryError as err:
                 raise ResultStoreError(
                     f"the results folder {str(err.filename)!r} is not a folder"
@@ -500,22 +500,31 @@ class ResultStore:
         if self.root.exists() and not self.root.is_dir():
             raise ResultStoreError(f"the results folder {str(self.root)!r} is not a folder")
 
-    def check_writable(self) -> None:
-        """Create the results folder if needed and check a file can be written in it.
+    def check_writable(self, configs: Iterable[Config] = ()) -> None:
+        """Create the results folder if needed and check a file can be written in it, and
+        in the folder of each trial of ``configs`` (``<task>/<method slug>/``, created too),
+        so that a folder that cannot be written is found before a trial is computed.
 
         Raises:
-            ResultStoreError: with the reason, before any computation is started.
+            ResultStoreError: naming the folder and the reason, before any computation.
         """
         if self.root.exists() and not self.root.is_dir():
             raise ResultStoreError(f"the results folder {str(self.root)!r} is not a folder")
+        self._check_folder(self.root)
+        for folder in sorted({self.path(c).parent for c in configs}):
+            self._check_folder(folder)
+
+    @staticmethod
+    def _check_folder(folder: Path) -> None:
+        """Create ``folder`` if needed and write (then remove) a temporary file in it."""
         try:
-            self.root.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=_TMP_PREFIX + "check.", dir=self.root)
+            folder.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=_TMP_PREFIX + "check.", dir=folder)
             os.close(fd)
             os.unlink(tmp)
         except OSError as err:
             raise ResultStoreError(
-                f"the results folder {str(self.root)!r} cannot be written: {err.strerror or err}"
+                f"the results folder {str(folder)!r} cannot be written: {err.strerror or err}"
             ) from err
 
     # ---- single trials
@@ -599,10 +608,23 @@ class ResultStore:
         return out
 
     def save(self, result: TrialResult) -> Path:
-        """Store a trial (atomically; replacing an existing copy is harmless)."""
+        """Store a trial (atomically; replacing an existing copy is harmless), after checking
+        it as a stored trial is checked when read (:func:`check_trial_dict`): a trial that
+        would not load back is never written.
+
+        Raises:
+            TrialFormatError: the trial is not well formed (naming the file and the field);
+                nothing is written.
+            ResultStoreError: the file cannot be written.
+        """
         path = self.path(result.config)
+        doc = trial_to_dict(result, self.version)
         try:
-            write_atomic(path, dumps_gz(trial_to_dict(result, self.version)))
+            check_trial_dict(doc)
+        except TrialFormatError as err:
+            raise TrialFormatError(f"not stored as {str(path)!r}: {err}") from None
+        try:
+            write_atomic(path, dumps_gz(doc))
         except OSError as err:
             raise ResultStoreError(f"cannot write {str(path)!r}: {err.strerror or err}") from err
         return path
@@ -691,7 +713,7 @@ class ResultStore:
         """
         try:
             data = path.read_bytes()
-        except FileNotFoundError:
+        except (FileNotFoundError, NotADirectoryError):  # e.g. a file where a folder goes
             return None
         except OSError as err:
             raise CorruptResultError(path, f"cannot be read ({err.strerror or err})") from None

@@ -426,3 +426,31 @@ def test_stale_temporary_files_are_listed(two_trials, tmp_path):
     os.utime(old, (time.time() - 2 * 86400,) * 2)
     assert store.stale_temporaries() == [old]
     assert store.configs() == [two_trials[0].config]
+
+
+def test_a_malformed_trial_is_never_stored(two_trials, tmp_path, monkeypatch):
+    from dataclasses import replace
+
+    import mbmf.experiments as experiments
+    from mbmf.experiments import SweepError, run_sweep
+
+    store = ResultStore(tmp_path)
+    good, other = two_trials
+    kept = store.save(good)
+    data = kept.read_bytes()
+    records = list(other.records)
+    records[2] = replace(records[2], theta=records[2].theta[:3])  # 3 of 8 parameters
+    bad = TrialResult(config=other.config, records=records)
+    path = store.path(bad.config)
+    with pytest.raises(TrialFormatError) as info:
+        store.save(bad)
+    message = str(info.value)
+    assert f"not stored as {str(path)!r}" in message
+    assert "records.theta[2] must be a list of the 8 policy parameters" in message
+    assert not path.exists() and not list(path.parent.glob(".tmp-*"))
+    # In a sweep: that trial fails (named), the others are stored, nothing stored is lost.
+    monkeypatch.setattr(experiments, "_execute", lambda config, prefix, progress=False: bad)
+    with pytest.raises(SweepError, match="not stored as .*records.theta"):
+        run_sweep([good.config, other.config], store, progress=False)
+    assert not path.exists() and kept.read_bytes() == data
+    assert store.configs() == [good.config]
