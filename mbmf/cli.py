@@ -15,6 +15,13 @@ named on stderr (``mbmf: warning: ...``): ``mbmf run`` and ``mbmf reproduce`` re
 trial and keep the file as ``*.corrupt``; ``mbmf status`` lists it as unreadable (not counted
 as stored) and exits with status 1. Output to a closed pipe (``mbmf status | head``) ends
 quietly with status 141.
+
+A sweep estimated at more than an hour of compute
+(:data:`mbmf.experiments.LONG_SWEEP_SECONDS`, from the stored trials of the same
+configurations) prints its estimate first; on a terminal ``run`` and ``reproduce`` then ask
+before starting it (``--yes``: do not ask); elsewhere they go on. SIGTERM unwinds like
+Ctrl-C (the worker processes are shut down, finished trials are kept) and exits with status
+143; SIGKILL cannot be caught (the workers exit once their current trial ends).
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ import logging
 import math
 import os
 import shutil
+import signal
 import sys
 from collections.abc import Sequence
 from dataclasses import MISSING, fields
@@ -40,6 +48,15 @@ _ALIASES = {"n_particles": ["--particles"]}
 
 class _UsageError(Exception):
     """Bad input: reported as ``mbmf: error: ...`` with exit status 2."""
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM received: unwinds like Ctrl-C (worker processes are shut down, every finished
+    trial is kept) and ends with exit status 143."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise _Terminated()
 
 
 def _config_defaults() -> dict:
@@ -105,6 +122,12 @@ def _add_parallel(p: argparse.ArgumentParser) -> None:
         help="seconds to wait for the scheduler (default 10)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--yes",
+        action="store_true",
+        help="start a sweep estimated at more than an hour of compute without asking "
+        "(asked only on a terminal; otherwise the estimate is printed and the sweep goes on)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -188,8 +211,13 @@ _WARNING_LOGGERS = ("mbmf.results", "mbmf.experiments")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; return the exit status (0 ok, 1 failed trials or unreadable
-    stored files, 2 bad input, 130 interrupted, 141 output pipe closed)."""
+    """Run the command line; return the exit status (0 ok, 1 failed trials, unreadable
+    stored files or a long sweep not confirmed, 2 bad input, 130 interrupted, 141 output
+    pipe closed, 143 terminated by SIGTERM)."""
+    try:
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread: leave signals alone
+        previous = None
     try:
         parser = build_parser()
         try:
@@ -203,11 +231,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # e.g. mbmf status | head: the reader has what it wanted
         _silence_stdout()
         return 141
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def _dispatch(args) -> int:
     from mbmf.config import ConfigError
-    from mbmf.experiments import SchedulerError, SweepError
+    from mbmf.experiments import SchedulerError, SweepCancelled, SweepError
     from mbmf.results import ResultStoreError
 
     try:
@@ -218,6 +249,12 @@ def _dispatch(args) -> int:
     except SweepError as err:
         print(f"mbmf: error: {err}", file=sys.stderr)
         return 1
+    except SweepCancelled as err:
+        print(f"mbmf: {err}", file=sys.stderr)
+        return 1
+    except _Terminated:
+        print("mbmf: terminated; every finished trial is stored", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("mbmf: interrupted; every finished trial is stored", file=sys.stderr)
         return 130
@@ -283,6 +320,37 @@ def _check_parallel(args) -> None:
             raise _UsageError(f"--scheduler: {err}") from None
 
 
+def _sweep(configs, store, client, args) -> list:
+    """:func:`mbmf.experiments.run_sweep` with the options of the command line."""
+    from mbmf.experiments import run_sweep
+
+    return run_sweep(
+        configs,
+        store,
+        jobs=args.jobs,
+        scheduler=client,
+        progress=not args.no_progress,
+        confirm=_confirm(args),
+    )
+
+
+def _confirm(args):
+    """The ``confirm`` of :func:`mbmf.experiments.run_sweep`: print the estimate of a long
+    sweep, then ask on a terminal (unless ``--yes``); elsewhere go on."""
+
+    def confirm(text: str) -> bool:
+        print(f"mbmf: {text}", file=sys.stderr, flush=True)
+        if args.yes or not sys.stdin.isatty():
+            return True
+        try:
+            answer = input("start it? [y/N] ")
+        except EOFError:
+            return False
+        return answer.strip().lower() in ("y", "yes")
+
+    return confirm
+
+
 def _client(args):
     """Connect to the scheduler (if any) before anything is computed."""
     from mbmf.experiments import connect
@@ -294,7 +362,6 @@ def _client(args):
 
 def _run(args) -> int:
     from mbmf.config import Config, ConfigError, preset_settings
-    from mbmf.experiments import run_sweep
 
     if args.trials < 1:
         raise ConfigError(f"trials must be at least 1; got {args.trials}")
@@ -313,9 +380,7 @@ def _run(args) -> int:
     client = _client(args)
     try:
         n_before = len(store.missing(configs))
-        results = run_sweep(
-            configs, store, jobs=args.jobs, scheduler=client, progress=not args.no_progress
-        )
+        results = _sweep(configs, store, client, args)
     finally:
         if client is not None:
             client.close()
@@ -369,7 +434,7 @@ def _set_name(preset: str) -> str:
 
 def _status(args) -> int:
     from mbmf.config import PRESETS, preset_settings
-    from mbmf.experiments import PAPER, compute_projection, paper_configs
+    from mbmf.experiments import PAPER, compute_projection, describe_estimate, paper_configs
 
     settings = preset_settings(args.preset)
     named = _set_name(args.preset)
@@ -379,7 +444,7 @@ def _status(args) -> int:
     print(f"results folder: {_display(store.root)} (mbmf {store.version})")
     print(f"stored trials: {len(stored)}")
     paper_keys = set()
-    projected, unknown = 0.0, 0
+    projected, timed, unknown = 0.0, 0, 0
     for task in PAPER:
         configs = paper_configs(task, **settings)
         paper_keys |= {store.key(c) for c in configs}
@@ -392,18 +457,14 @@ def _status(args) -> int:
             print(f"  {row.label:<14} {row.stored:>3}/{want:<3} {mark:<11} {cost}".rstrip())
             if row.missing and np.isfinite(per):
                 projected += row.projected_seconds
+                timed += row.missing
             elif row.missing:
                 unknown += row.missing
-    if projected or unknown:
-        cores = os.cpu_count() or 1
-        hours = projected / 3600
-        text = (
-            f"\ncompute of the missing trials, from the stored trials of the same "
-            f"configuration: about {hours:.1f} core-hours ({hours / cores:.1f} h on {cores} cores)"
+    if timed or unknown:
+        print(
+            f"\ncompute of the {timed + unknown} missing trials: "
+            + describe_estimate(projected, timed, unknown)
         )
-        if unknown:
-            text += f"; {unknown} more trial(s) of configurations with none stored are not included"
-        print(text)
     for name in PRESETS:
         if name == args.preset:
             continue
@@ -492,7 +553,6 @@ def _reproduce(args) -> int:
         optimal_policy,
         paper_configs,
         reference_configs,
-        run_sweep,
     )
     from mbmf.paths import notebooks_dir
 
@@ -515,9 +575,7 @@ def _reproduce(args) -> int:
             print(f"{named}: {len(configs) - len(missing)}/{len(configs)} trials stored")
             # Random search, the tables' reference row: seconds for all of it.
             configs += [c for task in PAPER for c in reference_configs(task, **settings)]
-            run_sweep(
-                configs, store, jobs=args.jobs, scheduler=client, progress=not args.no_progress
-            )
+            _sweep(configs, store, client, args)
         finally:
             if client is not None:
                 client.close()
@@ -590,7 +648,9 @@ def _run_notebook(
     cell (so the notebook keeps its cells, and reads as run); its kernel reads and writes
     the results folder ``results`` (``MBMF_RESULTS``). The executed copy is written next to
     it and moved over it only on success (a failed run leaves the notebook as it was),
-    without papermill's metadata (timestamps, machine paths).
+    without papermill's metadata (timestamps, machine paths), and with the notebook's own
+    values of :data:`RUN_ONLY` (``jobs``: how fast, not what it shows), so that
+    ``mbmf reproduce --jobs 2`` leaves a committed notebook unmodified.
     """
     import nbformat
     import papermill
@@ -600,15 +660,19 @@ def _run_notebook(
     shown = "".join(f" {k}={v}" for k, v in parameters.items())
     print(f"running {_display(path)}{shown}", flush=True)
     tmp = path.with_name(f".{path.stem}.running.ipynb")
+    original = nbformat.read(path, as_version=4)
     nb = nbformat.read(path, as_version=4)
     set_parameters(nb, parameters)
     nbformat.write(nb, tmp)
     previous = os.environ.get("MBMF_RESULTS")
     os.environ["MBMF_RESULTS"] = str(Path(results).resolve())  # inherited by the kernel
     try:
-        papermill.execute_notebook(str(tmp), str(tmp), cwd=str(path.parent), progress_bar=progress)
+        papermill.execute_notebook(
+            str(tmp), str(tmp), cwd=str(path.parent), progress_bar=progress, **_kernel_options()
+        )
         nb = nbformat.read(tmp, as_version=4)
         strip_run_metadata(nb)
+        restore_parameters(nb, original, RUN_ONLY)
         nbformat.write(nb, tmp)
         if dest is None or Path(dest).resolve() == path.resolve():
             os.replace(tmp, path)
@@ -622,19 +686,58 @@ def _run_notebook(
         tmp.unlink(missing_ok=True)
 
 
-def set_parameters(nb, values: dict) -> None:
-    """Set ``name = value`` lines of the notebook's cell tagged ``parameters``."""
+RUN_ONLY = ("jobs",)
+"""Notebook parameters that change how a notebook runs, not what it shows (the trials are
+the same however many processes compute them): ``mbmf reproduce`` sets them for the run and
+writes the executed notebook back with the notebook's own values."""
+
+
+def _kernel_options() -> dict:
+    """papermill options that encrypt the connection to the kernel (CurveZMQ, where pyzmq
+    and jupyter_client support it): over plain TCP ipykernel warns at every start. The
+    kernel runs on this machine either way; without that support nothing changes."""
+    import zmq
+    from jupyter_client.manager import KernelManager
+    from traitlets.config import Config
+
+    if not zmq.has("curve") or not KernelManager.class_traits().get("transport_encryption"):
+        return {}
+    return {"config": Config({"KernelManager": {"transport_encryption": "auto"}})}
+
+
+def _parameter_lines(nb) -> list[tuple[str | None, str]]:
+    """``(name, line)`` of each line of the notebook's cell tagged ``parameters`` (``name``
+    is what a ``name = ...`` line sets, else ``None``); ``[]`` without such a cell."""
     import re
 
     for cell in nb.cells:
         if "parameters" in cell.metadata.get("tags", []):
-            lines = cell.source.splitlines()
-            for i, line in enumerate(lines):
+            out = []
+            for line in cell.source.splitlines():
                 m = re.match(r"^(\w+)\s*=", line)
-                if m and m.group(1) in values:
-                    lines[i] = f"{m.group(1)} = {values[m.group(1)]!r}"
-            cell.source = "\n".join(lines)
+                out.append((m.group(1) if m else None, line))
+            return out
+    return []
+
+
+def _set_parameter_lines(nb, lines: dict[str, str]) -> None:
+    """Replace the ``name = ...`` lines of the ``parameters`` cell by ``lines[name]``."""
+    for cell in nb.cells:
+        if "parameters" in cell.metadata.get("tags", []):
+            cell.source = "\n".join(
+                lines.get(name, line) if name else line for name, line in _parameter_lines(nb)
+            )
             return
+
+
+def set_parameters(nb, values: dict) -> None:
+    """Set ``name = value`` lines of the notebook's cell tagged ``parameters``."""
+    _set_parameter_lines(nb, {name: f"{name} = {value!r}" for name, value in values.items()})
+
+
+def restore_parameters(nb, original, names: Sequence[str]) -> None:
+    """Give the ``parameters`` cell of ``nb`` the lines of ``original``'s that set ``names``."""
+    _set_parameter_lines(nb, {n: line for n, line in _parameter_lines(original) if n in names})
 
 
 def strip_run_metadata(nb) -> None:

@@ -201,7 +201,14 @@ def test_status_counts_paper_trials(tmp_path, capsys, monkeypatch):
     out = capsys.readouterr().out
     assert re.search(r"^ +MF +1/30 +missing 29 +[0-9.]+ core-s per trial$", out, re.M)
     assert re.search(r"^ +MB +0/30 +missing 30$", out, re.M)
-    assert re.search(r"about [0-9.]+ core-hours .*; 480 more trial\(s\) of configurations", out)
+    assert re.search(
+        r"^compute of the 509 missing trials: about [0-9.]+ core-minutes \([0-9.]+ min on \d+ "
+        r"cores\) for 29 trial\(s\), from the stored trials of the same configurations; the "
+        r"other 480 trial\(s\) are of configurations with none stored: their compute is "
+        r"unknown and not included$",
+        out,
+        re.M,
+    )
     # Trials outside the paper set are listed with the settings that set them apart.
     for changes in (dict(iterations=2), dict(surface_lengthscale_prior=0, n_particles=7)):
         store.save(as_trial_of(tiny, cfg.replace(**changes)))
@@ -489,3 +496,204 @@ def test_closed_output_pipe_ends_quietly(tmp_path):
     finally:
         os.close(write)
     assert out.returncode == 141 and out.stderr == ""
+
+
+# ------------------------------------------------------------------ the issue's smaller items
+def test_status_of_an_empty_or_missing_store_says_the_compute_is_unknown(
+    tmp_path, capsys, monkeypatch
+):
+    """Not "about 0.0 core-hours" beside 510 missing trials; and status creates nothing,
+    whether the folder is named by --results or by MBMF_RESULTS (nested)."""
+    missing = tmp_path / "a" / "b" / "results"
+    expected = (
+        "compute of the 510 missing trials: unknown (no trial of their configurations is "
+        "stored to estimate it from)"
+    )
+    assert main(["status", "--results", str(missing)]) == 0
+    out = capsys.readouterr().out
+    assert "stored trials: 0" in out and expected in out and "0.0 core" not in out
+    monkeypatch.setenv("MBMF_RESULTS", str(missing))
+    assert main(["status"]) == 0
+    assert expected in capsys.readouterr().out
+    assert list(tmp_path.iterdir()) == []  # nothing created
+
+
+def test_a_method_folder_that_cannot_be_written_is_found_before_computing(
+    tmp_path, capsys, monkeypatch
+):
+    results = tmp_path / "results"
+    assert main(run(["--method", "mb", "--trials", "1"], results)) == 0
+    kept = files_under(results)
+    data = {p: p.read_bytes() for p in kept}
+    blocker = results / "point-mass" / "mf"  # a file where the method's folder goes
+    blocker.write_text("x")
+    computed = []
+    monkeypatch.setattr(experiments, "_execute", lambda *a, **k: computed.append(a))
+    assert main(run(["--method", "mf", "--trials", "1"], results)) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"mbmf: error: the results folder {str(blocker)!r} cannot be written")
+    assert computed == []  # refused before any trial was computed
+    assert blocker.read_text() == "x"
+    assert {p: p.read_bytes() for p in kept} == data and len(files_under(results)) == 2
+
+
+def _slow_stored_trial(results, seconds: float) -> None:
+    """Run one tiny MF trial (seed 0) and store it as if it had taken ``seconds``."""
+    from dataclasses import replace
+
+    assert main(run(["--method", "mf", "--trials", "1"], results)) == 0
+    store = ResultStore(results)
+    (cfg,) = store.configs()
+    trial = store.load(cfg)
+    per = seconds / len(trial.records)
+    records = [
+        replace(r, t_model=per, t_surface=0.0, t_acquisition=0.0, t_rollout=0.0)
+        for r in trial.records
+    ]
+    store.save(TrialResult(config=cfg, records=records))
+
+
+def test_a_long_sweep_prints_its_estimate_or_asks(tmp_path, capsys, monkeypatch):
+    results = tmp_path / "results"
+    _slow_stored_trial(results, 7200.0)  # two core-hours per trial
+    before = {p: p.read_bytes() for p in files_under(results)}
+    capsys.readouterr()
+    estimate = "mbmf: 2 trials to compute: about 4.0 core-hours ("
+    # On a terminal, without --yes: asked; "no" starts nothing.
+    monkeypatch.setattr(sys.stdin, "isatty", lambda: True, raising=False)
+    monkeypatch.setattr("builtins.input", lambda prompt: "n")
+    assert main(run(["--method", "mf", "--trials", "3"], results)) == 1
+    err = capsys.readouterr().err
+    assert err.startswith(estimate) and "mbmf: not started: 2 trials to compute" in err
+    assert {p: p.read_bytes() for p in files_under(results)} == before
+    # Not on a terminal (CI, papermill, a pipe), or with --yes: printed, then it goes on.
+    monkeypatch.setattr("builtins.input", lambda prompt: pytest.fail("asked"))
+    assert main(run(["--method", "mf", "--trials", "2", "--yes"], results)) == 0
+    err = capsys.readouterr().err
+    assert err.startswith("mbmf: 1 trials to compute: about 2.0 core-hours (")
+    monkeypatch.setattr(sys.stdin, "isatty", lambda: False, raising=False)
+    assert main(run(["--method", "mf", "--trials", "3"], results)) == 0
+    assert "stored 3 trials (1 new)" in capsys.readouterr().out
+    assert all(p.read_bytes() == b for p, b in before.items())
+
+
+def test_a_long_sweep_in_a_notebook_prints_its_estimate_first(tmp_path, capsys, monkeypatch):
+    """notebook.results (what papermill runs) never asks: the estimate is on stderr first."""
+    from mbmf import notebook
+
+    results = tmp_path / "results"
+    _slow_stored_trial(results, 7200.0)
+    capsys.readouterr()
+    cfg = ResultStore(results).configs()[0]
+    order = []
+    monkeypatch.setattr(
+        experiments,
+        "_execute",
+        lambda *a, **k: order.append(capsys.readouterr().err) or experiments.run_trial(a[0]),
+    )
+    settings = {
+        k: getattr(cfg, k)
+        for k in (
+            "n_init",
+            "n_particles",
+            "direct_maxfun",
+            "gp_max_points",
+            "gp_restarts",
+            "surface_restarts",
+        )
+    }
+    frame = notebook.results(
+        "point-mass",
+        ["MF"],
+        trials=2,
+        iterations=2,
+        progress=False,
+        store=ResultStore(results),
+        **settings,
+    )
+    assert sorted(frame["seed"].unique()) == [0, 1]
+    assert order[0].startswith("mbmf: 1 trials to compute: about 2.0 core-hours (")
+
+
+def test_sigterm_shuts_the_worker_processes_down(tmp_path):
+    """SIGTERM: the loky workers are stopped with the parent (status 143), finished trials
+    are kept. SIGKILL cannot be caught: the workers then exit when their trial ends."""
+    import os
+    import signal
+
+    def tree(pid):
+        try:
+            with open(f"/proc/{pid}/task/{pid}/children") as fh:
+                kids = [int(k) for k in fh.read().split()]
+        except OSError:
+            return []
+        return [p for k in kids for p in (k, *tree(k))]
+
+    def alive(pid):
+        try:
+            with open(f"/proc/{pid}/stat") as fh:
+                return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+        except OSError:
+            return False
+
+    if not os.path.exists(f"/proc/{os.getpid()}/task/{os.getpid()}/children"):
+        pytest.skip("needs /proc/<pid>/task/<pid>/children")
+    err = (tmp_path / "err").open("w")
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "mbmf",
+            "run",
+            "--method",
+            "mb",
+            "--trials",
+            "4",
+            "--jobs",
+            "2",
+            "--no-progress",
+            "--results",
+            str(tmp_path / "results"),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=err,
+    )
+    t0 = time.time()
+    while len(tree(proc.pid)) < 3 and time.time() - t0 < 60:  # two workers and loky's helper
+        time.sleep(0.2)
+    time.sleep(1.0)
+    workers = tree(proc.pid)
+    assert len(workers) >= 2
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=30) == 143
+    err.close()
+    assert "mbmf: terminated; every finished trial is stored" in (tmp_path / "err").read_text()
+    deadline = time.time() + 5
+    while any(map(alive, workers)) and time.time() < deadline:
+        time.sleep(0.2)
+    assert not [w for w in workers if alive(w)]
+
+
+def test_run_notebook_leaves_jobs_as_committed_and_the_kernel_quiet(tmp_path, capfd):
+    """``mbmf reproduce --jobs 2`` runs a notebook with ``jobs = 2`` but writes it back with
+    its own ``jobs = 1`` (so the committed notebooks stay unmodified), and the kernel's
+    connection is encrypted (no "running over TCP without encryption" warning)."""
+    from mbmf.cli import _run_notebook
+
+    nb = nbformat.v4.new_notebook()
+    params = nbformat.v4.new_code_cell("trials = 30\njobs = 1")
+    params.metadata["tags"] = ["parameters"]
+    nb.cells = [params, nbformat.v4.new_code_cell("print('ran with', 2 * jobs, 'half-jobs')")]
+    nb.metadata["kernelspec"] = {
+        "name": "python3",
+        "display_name": "Python 3",
+        "language": "python",
+    }
+    path = tmp_path / "tiny.ipynb"
+    nbformat.write(nb, path)
+    _run_notebook(path, {"trials": 30, "jobs": 2}, tmp_path / "results", progress=False)
+    done = nbformat.read(path, as_version=4)
+    assert done.cells[0].source == "trials = 30\njobs = 1"
+    assert done.cells[1].outputs[0]["text"] == "ran with 4 half-jobs\n"  # it ran with 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tiny.ipynb"]
+    assert "without encryption" not in capfd.readouterr().err
