@@ -34,12 +34,18 @@ __all__ = [
 
 BIAS_MODELS: dict[str, tuple[str, ...]] = {
     "point-mass": ("oracle", "obstacle-blind", "gp"),
-    "arm-push": ("oracle",),
+    "arm-push": (
+        "oracle",
+        "box-mass-x0.5",
+        "box-mass-x2",
+        "box-friction-x0.5",
+        "box-friction-x2",
+        "gp",
+    ),
 }
-"""The models of the study per task (``Config.model``). The arm's mis-specified models
-(``box-mass-x0.5``, ``box-mass-x2``, ``box-friction-x0.5``, ``box-friction-x2``) and its GP
-join the default set once their trials are stored (``-y 'models: [oracle, box-mass-x2]'``
-computes them)."""
+"""The models of the study per task (``Config.model``): the true simulator, simulators with
+a known bias (the point mass without its cylinders; the arm with the box's mass or friction
+off by a factor of 2) and the learned GP model."""
 BIAS_F = {"point-mass": 10, "arm-push": 1}
 """MBMF's period per task: the paper's headline F (Tables 1-2)."""
 BIAS_SEEDS = 100
@@ -164,7 +170,8 @@ def _task_panels(frame: pd.DataFrame, task: str, ax, ax2) -> None:
             ax.axhline(m, color=kw.get("color"), ls=kw.get("linestyle", "--"), label=label)
             ax.axhspan(m - se, m + se, color=kw.get("color"), alpha=0.12, lw=0)
     bias = table.drop_duplicates("model").set_index("model")["bias"]
-    ax.set_xticks(x, [f"{m}\n(bias {bias[m]:.1f})" for m in models], fontsize=8)
+    ticks = [f"{m.replace('-x', chr(10) + 'x')}\n(bias {bias[m]:.1f})" for m in models]
+    ax.set_xticks(x, ticks, fontsize=8)  # box-mass-x2 on two lines: box-mass / x2
     ax.set_ylabel("Final best cost (mean ± SE)")
     ax.set_title(f"{task}: final cost against the model's bias")
     ax.grid(alpha=0.3)

@@ -54,7 +54,8 @@ PRESETS: dict[str, dict[str, int | str]] = {
         "gp_refit": "best",
         "surface_bounds": "standard",
         "acquisition": "logei",
-        "polish": 1000,
+        "direct_maxfun": 200,
+        "polish": 600,
     },
 }
 """Named sets of :class:`Config` settings, applied to every method alike.
@@ -66,7 +67,8 @@ well below the model's bias, docs/performance.md) and a DIRECT budget of 200 ins
 in ``notebooks/presets.ipynb``. ``"revised"`` is the model-based half made right (chosen on
 the design seeds, docs/method.md): dynamics refits never worse than a fresh fit, response-
 surface bounds for standardised residuals, log expected improvement with a logged fallback
-when it is flat, and DIRECT followed by local polishing in every policy search."""
+when it is flat, and DIRECT (200 evaluations) followed by local polishing (600) in every
+policy search."""
 
 
 class ConfigError(ValueError):

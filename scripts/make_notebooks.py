@@ -1,6 +1,6 @@
 """Write the notebooks of ``notebooks/`` (unexecuted) from the cells below.
 
-    python scripts/make_notebooks.py [--trials N]
+    python scripts/make_notebooks.py [--trials N] [--only NAME ...]
     python -m mbmf reproduce --no-sweep      # then execute them against the stored results
 
 The notebooks are the package's face and are committed executed; this script keeps their
@@ -452,6 +452,18 @@ def notebooks(trials: int) -> dict[str, list]:
         new_code_cell(
             'fig = bias.bias_figure(frame, p["tasks"])\nplots.save(fig, bias.figure_name(p))\nfig'
         ),
+        new_markdown_cell(
+            "**What it shows** (the committed results: the `revised` preset, design seeds "
+            "100-102, so the direction only; docs/method.md has the paired differences). With "
+            "the true simulator MB and MBMF both reach the optimum. With a simulator of known "
+            "bias MB ends as far from the optimum as the bias takes it: on the point mass the "
+            "obstacle-blind model drives it into the cylinder next to the start, where it "
+            "stays; on the arm its final cost grows with the bias of the box's mass or "
+            "friction. MBMF corrects the prior with the real costs and ends near the optimum "
+            "with every one of these models: the paper's claim, in the controlled case. With "
+            "the learned GPs MB beats MF and random search on both tasks, and MBMF does not "
+            "beat MB."
+        ),
     ]
     return nbs
 
@@ -459,12 +471,19 @@ def notebooks(trials: int) -> dict[str, list]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--trials", type=int, default=30)
+    parser.add_argument("--only", nargs="+", metavar="NAME", help="write only these notebooks")
     args = parser.parse_args()
     if args.trials < 1:
         parser.error(f"--trials must be at least 1; got {args.trials}")
     folder = ROOT / "notebooks"
     folder.mkdir(exist_ok=True)
-    for name, cells in notebooks(args.trials).items():
+    all_cells = notebooks(args.trials)
+    unknown = sorted(set(args.only or ()) - set(all_cells))
+    if unknown:
+        parser.error(f"unknown notebook(s) {', '.join(unknown)}; known: {', '.join(all_cells)}")
+    for name, cells in all_cells.items():
+        if args.only and name not in args.only:
+            continue
         for i, cell in enumerate(cells):
             cell.id = f"{name}-{i}"  # fixed ids: regenerating gives the same files
         nb = new_notebook(cells=cells)
