@@ -396,14 +396,21 @@ def run_sweep(
     if n_work == 0:
         return [done[store.key(c)] for c in configs]
     work = [c for c, _ in ready] + [c for group in waiting.values() for c in group]
-    store.check_writable(work)  # every target folder, before anything is computed
-    _announce(work, done.values(), confirm)
+    client = None
+    if isinstance(scheduler, str):  # an unreachable scheduler fails before the store is touched
+        client = connect(scheduler, connect_timeout)
+    try:
+        store.check_writable(work)  # every target folder, before anything is computed
+        _announce(work, done.values(), confirm)
+    except BaseException:
+        if client is not None:
+            client.close()
+        raise
 
-    if scheduler is not None:
-        if isinstance(scheduler, str):
-            backend = _Dask(connect(scheduler, connect_timeout), owned=True)
-        else:
-            backend = _Dask(scheduler, owned=False)
+    if client is not None:
+        backend = _Dask(client, owned=True)
+    elif scheduler is not None:
+        backend = _Dask(scheduler, owned=False)
     elif jobs > 1:
         backend = _Loky(min(jobs, n_work))  # no more workers than trials
     else:
