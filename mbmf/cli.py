@@ -618,13 +618,9 @@ def _reproduce(args) -> int:
     if out is not None:
         Path(out).mkdir(parents=True, exist_ok=True)
     failed = []
-    from mbmf.notebook import FIGURES
-
     for path in notebooks:
         dest = path if out is None else Path(out) / path.name
-        these = dict(wanted)
-        if "trials" in these and "trials" in FIGURES.get(path.stem, {}):
-            these["trials"] = FIGURES[path.stem]["trials"]  # a study with its own seed count
+        these = _notebook_parameters(path.stem, wanted)
         try:
             _run_notebook(path, these, store.root, progress=not args.no_progress, dest=dest)
         except Exception as err:  # noqa: BLE001  (report every failing notebook)
@@ -636,6 +632,22 @@ def _reproduce(args) -> int:
         )
         return 1
     return 0
+
+
+def _notebook_parameters(stem: str, wanted: dict) -> dict:
+    """The parameters ``mbmf reproduce`` gives notebook ``stem``: ``wanted``, except that a
+    study of ours with its own settings in :data:`mbmf.notebook.FIGURES` (one that names its
+    number of trials, e.g. ``bias``: the revised preset on 3 design seeds) keeps its own
+    trials and preset, whatever the preset of the paper set."""
+    from mbmf.notebook import FIGURES
+
+    these = dict(wanted)
+    study = FIGURES.get(stem, {})
+    if "trials" in study:
+        for name in ("trials", "preset"):
+            if name in these and name in study:
+                these[name] = study[name]
+    return these
 
 
 def _run_notebook(

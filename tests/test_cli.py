@@ -674,6 +674,17 @@ def test_sigterm_shuts_the_worker_processes_down(tmp_path):
     assert not [w for w in workers if alive(w)]
 
 
+def test_reproduce_keeps_a_study_notebooks_own_preset_and_trials():
+    # The bias study runs at the revised preset on 3 design seeds: reproducing the paper set
+    # (preset "paper", 30 trials) must not re-run it at the paper's settings.
+    from mbmf.cli import _notebook_parameters
+
+    wanted = {"trials": 30, "jobs": 2, "preset": "paper"}
+    assert _notebook_parameters("bias", wanted) == {"trials": 3, "jobs": 2, "preset": "revised"}
+    assert _notebook_parameters("fig1", wanted) == wanted
+    assert _notebook_parameters("bias", {"jobs": 2}) == {"jobs": 2}  # --no-sweep: its own
+
+
 def test_run_notebook_leaves_jobs_as_committed_and_the_kernel_quiet(tmp_path, capfd):
     """``mbmf reproduce --jobs 2`` runs a notebook with ``jobs = 2`` but writes it back with
     its own ``jobs = 1`` (so the committed notebooks stay unmodified), and the kernel's
