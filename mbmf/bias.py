@@ -170,8 +170,8 @@ def _task_panels(frame: pd.DataFrame, task: str, ax, ax2) -> None:
             ax.axhline(m, color=kw.get("color"), ls=kw.get("linestyle", "--"), label=label)
             ax.axhspan(m - se, m + se, color=kw.get("color"), alpha=0.12, lw=0)
     bias = table.drop_duplicates("model").set_index("model")["bias"]
-    ticks = [f"{m.replace('-x', chr(10) + 'x')}\n(bias {bias[m]:.1f})" for m in models]
-    ax.set_xticks(x, ticks, fontsize=8)  # box-mass-x2 on two lines: box-mass / x2
+    names = {m: m.replace("-x", "\nx") for m in models}  # box-mass-x2 on two lines
+    ax.set_xticks(x, [f"{names[m]}\n(bias {bias[m]:.1f})" for m in models], fontsize=8)
     ax.set_ylabel("Final best cost (mean ± SE)")
     ax.set_title(f"{task}: final cost against the model's bias")
     ax.grid(alpha=0.3)
