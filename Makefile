@@ -2,7 +2,8 @@
 #   make reproduce   # set up (system libs, .venv from environment.lock), then every figure and table
 #   make test        # set up, then the test suite (the command CI runs)
 # Other targets: make reproduce-fast (every figure and table at the fast preset, under an hour
-# on two cores without stored results), make setup, make lint, make bench, make lock.
+# on two cores without stored results), make lab (JupyterLab on the notebooks), make setup,
+# make lint, make bench, make lock.
 
 PYTHON ?= python3.11
 JOBS   ?= 2
@@ -10,7 +11,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup system-deps test reproduce reproduce-fast lint lock bench clean
+.PHONY: setup system-deps test reproduce reproduce-fast lab lint lock bench clean
 
 setup: system-deps $(STAMP)
 
@@ -36,6 +37,9 @@ reproduce: setup
 reproduce-fast: setup
 	$(PY) -m mbmf reproduce --preset fast --jobs $(JOBS)
 
+lab: setup
+	$(VENV)/bin/jupyter lab notebooks/
+
 lint: setup
 	$(VENV)/bin/ruff check mbmf tests scripts
 	$(VENV)/bin/ruff format --check mbmf tests scripts
@@ -44,7 +48,10 @@ bench: setup
 	$(PY) -m mbmf.bench
 
 # Regenerate the lock from pyproject.toml (needs `uv`, e.g. `pip install uv`).
+# The current pins (the lock without its header) seed the output file, which uv keeps as its
+# preferences: adding a dependency changes no other pin (`rm environment.lock` to re-resolve).
 lock:
+	tail -n +4 environment.lock > environment.lock.tmp 2>/dev/null || true
 	uv pip compile pyproject.toml --extra dev --extra dask --extra build --python-version 3.11 \
 	  --generate-hashes --no-header -o environment.lock.tmp
 	( echo "# Generated from pyproject.toml by:"; \

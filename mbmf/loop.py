@@ -262,6 +262,11 @@ def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> T
     # Algorithm 1, lines 1-3: sample policies theta ~ N(0, I), run them, fill D1 and D2.
     for theta in task.sample_theta(streams(_INIT), config.n_init):
         observe(theta, 0, "init")
+    if not any(np.isfinite(D2_cost)):
+        raise RuntimeError(
+            f"{task.name}: every one of the {config.n_init} initial policies diverged (see the "
+            "warnings above): no cost to learn from; check the task's simulation and policy box"
+        )
     # Lines 4-5: train the dynamics model on D1 and define J_L.
     if config.uses_model and not (reuse and K > 0) and _phase(method, 1, K) != "bo":
         mark_refit(refit_model(0))
@@ -361,21 +366,77 @@ def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> T
     return result
 
 
-def run_task(task: Task, method: str = "mbmf", **fields) -> TrialResult:
+def run_task(
+    task: Task,
+    method: str = "mbmf",
+    *,
+    preset: str | None = None,
+    model: str | Callable[[Config], DynamicsModel] | None = None,
+    model_name: str | None = None,
+    store=None,
+    progress: bool = False,
+    **fields,
+) -> TrialResult:
     """Run one trial on a user's own :class:`~mbmf.task.Task` (registered under its name).
 
-    The registration lives in this process: for parallel sweeps (joblib, dask), register the
-    task in a module the workers import (``mbmf.task.register_task``).
+    Args:
+        task: the task (e.g. :meth:`Task.from_env`); its ``name`` identifies it in the store.
+        method: ``"mf"``, ``"mb"``, ``"mb+mf"``, ``"mbmf"`` or ``"random"``.
+        preset: start from the settings of :data:`mbmf.config.PRESETS` (``fields`` win).
+        model: the dynamics model ``f_L`` (Remark 2): a registered name
+            (:func:`mbmf.models.model_names`) or a factory ``factory(config) ->
+            DynamicsModel``, registered under ``model_name`` (required then: the name is the
+            model's part of the store key, so its trials never collide with the GP's).
+        model_name: see ``model``.
+        store: a :class:`~mbmf.results.ResultStore` or a folder: a trial stored there is
+            loaded instead of run, and a trial run is stored (an interrupted study resumes).
+            MB+MF takes its first ``K`` iterations from the stored MB trial if there is one.
+        progress: a progress bar over the iterations.
+        **fields: any other :class:`~mbmf.config.Config` field (``F``, ``iterations``,
+            ``seed``, ...).
+
+    The registrations of the task (and of a model factory) live in this process: for
+    parallel sweeps (joblib, dask), register them in a module the workers import
+    (:func:`mbmf.task.register_task`, :func:`mbmf.models.register_model`).
 
     Example::
 
-        task = mbmf.Task(name="my-task", make_env=..., horizon=50, ...)
-        result = run_task(task, method="mbmf", F=5, iterations=20, seed=0)
+        task = mbmf.Task.from_env("Reacher-v5", horizon=50, cost=my_cost)
+        result = run_task(task, method="mbmf", F=5, iterations=20, seed=0, store="my-results")
     """
+    from mbmf.config import preset_settings
+    from mbmf.models.registry import register_model
+    from mbmf.results import ResultStore
+
     if task.name in task_names() and make_task(task.name) is not task:
         log.warning("run_task: task name %r replaces a registered task", task.name)
     register_task(task.name, lambda: task)
-    return run_trial(Config(task=task.name, method=method, **fields), task=task)
+    settings = {**(preset_settings(preset) if preset is not None else {}), **fields}
+    if callable(model):
+        if not model_name:
+            raise ValueError(
+                "run_task: a model factory needs model_name= (it names the model in the "
+                "store key, so its trials never collide with those of another model)"
+            )
+        register_model(model_name, model)
+        settings["model"] = model_name
+    elif model is not None:
+        if model_name is not None and model_name != model:
+            raise ValueError("run_task: give model_name only with a model factory")
+        settings["model"] = model
+    config = Config(task=task.name, method=method, **settings)
+    if store is None:
+        return run_trial(config, task=task, progress=progress)
+    store = store if isinstance(store, ResultStore) else ResultStore(store)
+    stored = store.load(config)
+    if stored is not None:
+        return stored
+    prefix = None
+    if config.method == "mb+mf":
+        prefix = store.load(config.replace(method="mb", K=0))
+    result = run_trial(config, task=task, prefix=prefix, progress=progress)
+    store.save(result)
+    return result
 
 
 # ---------------------------------------------------------------------- helpers

@@ -5,7 +5,8 @@ The trajectory distribution of the policy ``pi(.; theta)`` under the learned dyn
 at each step moves to a sample of the model's Gaussian predictive,
 ``s_{k+1} = mu(s_k, a_k) + sqrt(var(s_k, a_k)) * eps_k`` (one GP per state dimension, Section
 6.2, "We use Monte-Carlo simulation to find the trajectory distribution"). ``J_L`` is the mean
-over particles of ``sum_k l(s_{k+1})`` (Eq. 2).
+over particles of ``sum_k l(s_{k+1})`` (Eq. 2). A particle that reaches a terminal state
+(``Task.terminal``) stays there, as the real rollout does when the episode terminates.
 
 The standard-normal draws ``eps`` are fixed once per trial (common random numbers) and kept
 between model refits, so ``J_L`` is a deterministic, smooth-in-the-model function of
@@ -171,13 +172,20 @@ class ModelCost:
         S = np.broadcast_to(task.start_state, (B, P, n)).copy()
         total = np.zeros((B, P))
         traj = [S.copy()] if keep else None
+        # A particle whose state is terminal (task.terminal) is held there, as the real
+        # rollout holds the state of an episode that terminated.
+        done = None if task.terminal is None else np.zeros((B, P), dtype=bool)
         for k in range(task.horizon):
             phi = task.features(S)  # (B, P, p)
             A = np.clip(
                 np.einsum("bmp,bkp->bkm", W, phi), task.action_low, task.action_high
             )  # (B, P, m)
             mu, var = self.model.predict(S.reshape(B * P, n), A.reshape(B * P, -1))
-            S = mu.reshape(B, P, n) + np.sqrt(var).reshape(B, P, n) * self.noise[k]
+            S_next = mu.reshape(B, P, n) + np.sqrt(var).reshape(B, P, n) * self.noise[k]
+            if done is not None:
+                S_next = np.where(done[..., None], S, S_next)
+                done |= np.asarray(task.terminal(S_next), dtype=bool)
+            S = S_next
             total += task.running_cost(S)
             if keep:
                 traj.append(S.copy())

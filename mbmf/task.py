@@ -28,6 +28,7 @@ from mbmf.types import Rollout, Transitions
 
 __all__ = [
     "Task",
+    "FixedStart",
     "SimulationDivergedError",
     "register_task",
     "make_task",
@@ -85,16 +86,47 @@ class Task:
     """One paragraph on why the features can express a good controller."""
     env_kwargs: dict = field(default_factory=dict)
     """Keyword arguments passed to :attr:`make_env`."""
+    terminal: Callable[[np.ndarray], np.ndarray] | None = None
+    """Optional pure, batched ``done(s)``: states ``(..., n)`` -> booleans ``(...)``, true
+    where the environment ends an episode (``terminated``). The real rollout holds the last
+    state for the rest of the horizon (:func:`rollout`); with ``terminal`` given, the
+    model-based cost does the same for each particle whose predicted state is terminal.
+    ``None``: the episodes never end before the horizon."""
 
     def __post_init__(self) -> None:
+        where = f"Task {self.name!r}"
         s0 = np.asarray(self.start_state, dtype=float)
         if s0.ndim != 1:
-            raise ValueError(f"Task {self.name!r}: start_state must be 1-D, got shape {s0.shape}")
+            raise ValueError(f"{where}: start_state must be 1-D, got shape {s0.shape}")
+        if not np.all(np.isfinite(s0)):
+            raise ValueError(f"{where}: start_state must be finite, got {s0.tolist()}")
         if int(self.horizon) != self.horizon or self.horizon < 1:
-            raise ValueError(f"Task {self.name!r}: horizon must be a positive integer")
-        lo, hi = np.asarray(self.theta_low, float), np.asarray(self.theta_high, float)
-        if lo.shape != hi.shape or lo.ndim != 1 or np.any(lo >= hi):
-            raise ValueError(f"Task {self.name!r}: theta box must satisfy theta_low < theta_high")
+            raise ValueError(f"{where}: horizon must be a positive integer, got {self.horizon!r}")
+        a_lo, a_hi = (
+            _vector(where, "action_low", self.action_low),
+            _vector(where, "action_high", self.action_high),
+        )
+        if a_lo.shape != a_hi.shape:
+            raise ValueError(
+                f"{where}: action_low and action_high must have the same shape (m,), got "
+                f"{a_lo.shape} and {a_hi.shape}"
+            )
+        if np.any(a_lo > a_hi):
+            raise ValueError(
+                f"{where}: action_low must not exceed action_high, got {a_lo.tolist()} and "
+                f"{a_hi.tolist()}"
+            )
+        lo, hi = (
+            _vector(where, "theta_low", self.theta_low),
+            _vector(where, "theta_high", self.theta_high),
+        )
+        if lo.shape != hi.shape:
+            raise ValueError(
+                f"{where}: theta_low and theta_high must have the same shape (d,), got "
+                f"{lo.shape} and {hi.shape}"
+            )
+        if np.any(lo >= hi):
+            raise ValueError(f"{where}: theta box must satisfy theta_low < theta_high")
         phi = np.asarray(self.features(s0[None]))
         if phi.ndim != 2 or phi.shape[0] != 1:
             raise ValueError(f"Task {self.name!r}: features must map (B, n) to (B, p)")
@@ -109,6 +141,11 @@ class Task:
             raise ValueError(
                 f"Task {self.name!r}: running_cost must be batched over leading axes: "
                 f"(2, 3, n) -> (2, 3), got {np.shape(self.running_cost(S3))}"
+            )
+        if self.terminal is not None and np.shape(self.terminal(S3)) != (2, 3):
+            raise ValueError(
+                f"Task {self.name!r}: terminal must be batched over leading axes: "
+                f"(2, 3, n) -> (2, 3), got {np.shape(self.terminal(S3))}"
             )
         if lo.size != self.action_dim * phi.shape[1]:
             raise ValueError(
@@ -138,6 +175,74 @@ class Task:
         """``d = m * p``, the number of policy parameters."""
         return int(np.asarray(self.theta_low).shape[0])
 
+    @classmethod
+    def from_env(
+        cls,
+        env: str | Callable[..., gym.Env],
+        *,
+        horizon: int,
+        cost: Callable[[np.ndarray], np.ndarray],
+        name: str | None = None,
+        features: Callable[[np.ndarray], np.ndarray] | None = None,
+        feature_scale: str | np.ndarray | None = "auto",
+        theta_bound: float = 3.0,
+        terminal: Callable[[np.ndarray], np.ndarray] | None = None,
+        start_seed: int = 0,
+        env_kwargs: dict | None = None,
+        description: str = "",
+    ) -> Task:
+        """A task on any Gymnasium environment with a bounded ``Box`` action space.
+
+        What the paper's tasks fix by construction, this sets up for a stock environment:
+
+        * **The start.** Gymnasium environments reset to a random state; Algorithm 1 needs the
+          fixed ``s_0`` from which the particles of ``J_L`` start. Every episode therefore
+          resets with ``start_seed`` (:class:`FixedStart`), whatever seed the trial gives,
+          and ``start_state`` is that reset's observation.
+        * **The time limit.** The environment is built with ``max_episode_steps=horizon``, so
+          it never truncates an episode the task still counts.
+        * **Termination.** A terminated episode holds its last state for the rest of the
+          horizon (:func:`rollout`); give ``terminal(s)`` so that the model-based cost does
+          the same (``Task.terminal``).
+        * **Feature scale.** The initial policies are ``theta ~ N(0, I)`` (Algorithm 1,
+          line 1), so the features should be of order one. By default the policy features
+          are the observation standardised by the mean and spread of the states of 10
+          episodes of uniformly random actions from the start (``feature_scale="auto"``,
+          seeded by ``start_seed``), plus a constant 1; ``feature_scale`` may instead be an
+          array ``(n,)`` to divide the observation by, or ``None`` (the raw observation).
+          A ``features`` callable is used as given.
+
+        Args:
+            env: a registered environment id (``"Reacher-v5"``) or a factory taking
+                ``render_mode=`` as keyword.
+            horizon: control steps ``T`` per episode.
+            cost: pure, batched running cost ``l(s)``: ``(..., n) -> (...)``.
+            name: the task's name (default: the id, or the factory's name).
+            features: pure, batched policy features ``(..., n) -> (..., p)``.
+            feature_scale: see above.
+            theta_bound: the policy box is ``[-theta_bound, theta_bound]`` in every entry.
+            terminal: pure, batched ``done(s)``: ``(..., n) -> (...)`` booleans.
+            start_seed: the seed of every reset.
+            env_kwargs: keyword arguments of the environment.
+            description: one paragraph on the task.
+
+        Raises:
+            ValueError: naming what the environment or an argument lacks.
+        """
+        return _task_from_env(
+            env,
+            horizon=horizon,
+            cost=cost,
+            name=name,
+            features=features,
+            feature_scale=feature_scale,
+            theta_bound=theta_bound,
+            terminal=terminal,
+            start_seed=start_seed,
+            env_kwargs=env_kwargs,
+            description=description,
+        )
+
     def policy(self, theta: np.ndarray, states: np.ndarray) -> np.ndarray:
         """Batched linear policy.
 
@@ -164,6 +269,150 @@ class Task:
         Returns an array of shape ``(n, d)``.
         """
         return self.clip_theta(rng.standard_normal((n, self.n_params)))
+
+
+class FixedStart(gym.Wrapper):
+    """Every reset starts from the same state: the environment is reset with ``start_seed``,
+    whatever seed the caller passes (:meth:`Task.from_env`)."""
+
+    def __init__(self, env: gym.Env, start_seed: int = 0) -> None:
+        super().__init__(env)
+        self.start_seed = int(start_seed)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        return self.env.reset(seed=self.start_seed, options=options)
+
+
+class _EnvFactory:
+    """A picklable factory of the wrapped environment (sweeps run in other processes)."""
+
+    def __init__(self, env, horizon: int, start_seed: int, env_kwargs: dict) -> None:
+        self.env, self.horizon, self.start_seed = env, int(horizon), int(start_seed)
+        self.env_kwargs = dict(env_kwargs)
+
+    def __call__(self, render_mode: str | None = None, **kwargs) -> gym.Env:
+        kwargs = {**self.env_kwargs, **kwargs}
+        if isinstance(self.env, str):
+            env = gym.make(
+                self.env, max_episode_steps=self.horizon, render_mode=render_mode, **kwargs
+            )
+        else:
+            env = self.env(render_mode=render_mode, **kwargs)
+        return FixedStart(env, self.start_seed)
+
+
+class _Standardised:
+    """Picklable features ``[(s - mean) / scale, 1]``."""
+
+    def __init__(self, mean: np.ndarray, scale: np.ndarray) -> None:
+        self.mean, self.scale = np.asarray(mean, float), np.asarray(scale, float)
+
+    def __call__(self, s: np.ndarray) -> np.ndarray:
+        z = (np.asarray(s, float) - self.mean) / self.scale
+        return np.concatenate([z, np.ones(z.shape[:-1] + (1,))], axis=-1)
+
+
+def _task_from_env(
+    env, *, horizon, cost, name, features, feature_scale, theta_bound, terminal, start_seed,
+    env_kwargs, description,
+) -> Task:  # fmt: skip
+    where = f"Task.from_env({env!r})"
+    if not (isinstance(env, str) or callable(env)):
+        raise ValueError(f"{where}: env must be an environment id or a factory")
+    if int(horizon) != horizon or horizon < 1:
+        raise ValueError(f"{where}: horizon must be a positive integer, got {horizon!r}")
+    if not (np.isfinite(theta_bound) and theta_bound > 0):
+        raise ValueError(f"{where}: theta_bound must be positive, got {theta_bound!r}")
+    factory = _EnvFactory(env, int(horizon), start_seed, env_kwargs or {})
+    probe = factory()
+    try:
+        a_space, o_space = probe.action_space, probe.observation_space
+        if not isinstance(a_space, gym.spaces.Box) or len(a_space.shape) != 1:
+            raise ValueError(f"{where}: the action space must be a 1-D Box, got {a_space}")
+        a_lo, a_hi = np.asarray(a_space.low, float), np.asarray(a_space.high, float)
+        if not (np.all(np.isfinite(a_lo)) and np.all(np.isfinite(a_hi))):
+            raise ValueError(f"{where}: the action space must be bounded, got {a_space}")
+        if not isinstance(o_space, gym.spaces.Box) or len(o_space.shape) != 1:
+            raise ValueError(f"{where}: the observation space must be a 1-D Box, got {o_space}")
+        s0 = np.asarray(probe.reset()[0], dtype=float)
+        if not np.all(np.isfinite(s0)):
+            raise ValueError(f"{where}: reset() returned a non-finite state {s0.tolist()}")
+        if features is None:
+            if isinstance(feature_scale, str):
+                if feature_scale != "auto":
+                    raise ValueError(
+                        f"{where}: feature_scale must be 'auto', an array or None; "
+                        f"got {feature_scale!r}"
+                    )
+                mean, scale = _random_action_spread(probe, horizon, start_seed)
+            elif feature_scale is None:
+                mean, scale = np.zeros_like(s0), np.ones_like(s0)
+            else:
+                scale = np.asarray(feature_scale, float)
+                if scale.shape != s0.shape or not np.all(np.isfinite(scale) & (scale > 0)):
+                    raise ValueError(
+                        f"{where}: feature_scale must be positive and of shape {s0.shape}"
+                    )
+                mean = np.zeros_like(s0)
+            features = _Standardised(mean, scale)
+    finally:
+        probe.close()
+    p = np.asarray(features(s0[None])).shape[-1]
+    d = a_lo.size * p
+    if name is None:
+        name = env if isinstance(env, str) else getattr(env, "__name__", type(env).__name__)
+    return Task(
+        name=str(name),
+        make_env=factory,
+        horizon=int(horizon),
+        start_state=s0,
+        running_cost=cost,
+        features=features,
+        action_low=a_lo,
+        action_high=a_hi,
+        theta_low=np.full(d, -float(theta_bound)),
+        theta_high=np.full(d, float(theta_bound)),
+        description=description,
+        terminal=terminal,
+    )
+
+
+def _random_action_spread(
+    env: gym.Env, horizon: int, seed: int, episodes: int = 10
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and spread (std; 1 where it is below 1e-8) of the states of ``episodes``
+    episodes of uniform random actions from the fixed start."""
+    rng = np.random.default_rng(seed)
+    lo, hi = env.action_space.low, env.action_space.high
+    states = []
+    for _ in range(episodes):
+        obs, _ = env.reset()
+        states.append(np.asarray(obs, float))
+        for _ in range(horizon):
+            a = rng.uniform(lo, hi).astype(env.action_space.dtype)
+            obs, _, terminated, truncated, _ = env.step(a)
+            states.append(np.asarray(obs, float))
+            if terminated or truncated:
+                break
+    S = np.asarray(states)
+    S = S[np.all(np.isfinite(S), axis=1)]
+    mean, std = S.mean(0), S.std(0)
+    return mean, np.where(std > 1e-8, std, 1.0)
+
+
+def _vector(where: str, name: str, value) -> np.ndarray:
+    """``value`` as a finite 1-D float array, or a :class:`ValueError` naming the field."""
+    try:
+        v = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: {name} must be a 1-D array of numbers, got {value!r}") from None
+    if v.ndim != 1 or v.size == 0:
+        raise ValueError(
+            f"{where}: {name} must be a 1-D array (one entry per dimension), got shape {v.shape}"
+        )
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{where}: {name} must be finite, got {v.tolist()}")
+    return v
 
 
 _REGISTRY: dict[str, Callable[[], Task]] = {}
@@ -228,6 +477,16 @@ def rollout(
     try:
         obs, _ = env.reset(seed=seed)
         T, n, m = task.horizon, task.state_dim, task.action_dim
+        if np.shape(obs) != (n,):
+            raise ValueError(
+                f"{task.name}: reset() returned an observation of shape {np.shape(obs)}; the "
+                f"task's start_state has shape ({n},)"
+            )
+        if not np.all(np.isfinite(obs)):
+            raise ValueError(
+                f"{task.name}: reset() returned a non-finite state {np.asarray(obs).tolist()}: "
+                "the environment cannot start an episode"
+            )
         if not np.allclose(obs, task.start_state, rtol=1e-6, atol=1e-8):
             log.warning(
                 "%s: reset() returned %s but the task's start_state is %s; the model-based "
@@ -253,9 +512,26 @@ def rollout(
             states[k + 1] = obs
             if render:
                 frames.append(env.render())
-            if (terminated or truncated) and k + 1 < T:
+            if truncated and not terminated and k + 1 < T:
+                raise ValueError(
+                    f"{task.name}: the environment truncated the episode after {k + 1} steps, "
+                    f"before the task's horizon of {T} (a TimeLimit shorter than the horizon: "
+                    "build the environment with max_episode_steps >= horizon, as "
+                    "Task.from_env does)"
+                )
+            if terminated and k + 1 < T:
                 # Absorbing end: the last state is held for the cost of the rest of the
-                # horizon; only the real transitions go to the dynamics data.
+                # horizon; only the real transitions go to the dynamics data. The model-based
+                # cost holds a particle the same way where task.terminal says it is done.
+                if task.terminal is None:
+                    log.warning(
+                        "%s: the episode terminated after %d of %d steps but the task has no "
+                        "terminal(s) predicate, so the model-based cost does not know where "
+                        "episodes end (give Task(terminal=...))",
+                        task.name,
+                        k + 1,
+                        T,
+                    )
                 states[k + 2 :] = obs
                 actions[k + 1 :] = np.clip(0.0, task.action_low, task.action_high)
                 n_steps = k + 1
