@@ -356,7 +356,9 @@ class ResponseSurface:
                     ", ".join(at),
                 )
         if at:
-            (log.debug if legacy else log.warning)(
+            # Some at a bound is common and benign (the noise floor for deterministic costs,
+            # a lengthscale at its ceiling); every one at a bound is warned about above.
+            log.debug(
                 "response surface (%d points): %s at a bound (%s)",
                 len(Y),
                 ", ".join(at),
