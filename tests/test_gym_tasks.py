@@ -15,7 +15,7 @@ from mbmf.config import Config, preset_settings
 from mbmf.loop import run_task
 from mbmf.model_cost import ModelCost, draw_common_noise
 from mbmf.models import DynamicsModel
-from mbmf.results import ResultStore
+from mbmf.results import ResultStore, comparable
 from mbmf.task import FixedStart, Task, rollout
 
 # Tiny settings: seconds per trial, every part of the loop exercised.
@@ -254,3 +254,29 @@ def test_run_task_takes_a_preset_and_lets_fields_win(reacher):
     fast = preset_settings("fast")
     expect = Config(task="reacher-test", method="random", seed=0, iterations=1, n_init=1, **fast)
     assert result.config == expect
+
+
+def test_run_sweep_runs_a_registered_custom_model_under_its_own_key_and_resumes(reacher, tmp_path):
+    from mbmf.experiments import run_sweep
+    from mbmf.models import register_model
+
+    calls = []
+
+    def factory(cfg):
+        calls.append(cfg.seed)
+        return _Zero()
+
+    register_model("zero-sweep", factory)
+    run_task(reacher, "random", seed=0, iterations=1, n_init=1)  # registers the task
+    store = ResultStore(tmp_path)
+    configs = [
+        Config(task="reacher-test", method="mb", model=m, seed=s, **TINY)
+        for m in ("zero-sweep", "gp")
+        for s in (0, 1)
+    ]
+    first = run_sweep(configs, store, jobs=1, progress=False)
+    assert calls == [0, 1] and len({store.path(c) for c in configs}) == 4
+    assert [r.config for r in first] == configs
+    again = run_sweep(configs, store, jobs=1, progress=False)  # all stored: nothing runs
+    assert calls == [0, 1]
+    assert [comparable(r) for r in again] == [comparable(r) for r in first]
