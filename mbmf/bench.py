@@ -26,7 +26,8 @@ comparison alike:
   number of particles, with the fitted power law, for exact and sparse GPs, and the accuracy
   of the sparse model against the exact one.
 
-``--quick`` shrinks every size so the whole run takes about three minutes.
+``--quick`` measures the same at small sizes (:data:`QUICK`; the iterations at the fast preset
+only), in about a minute on two cores.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ import json
 import platform
 import sys
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -54,7 +55,76 @@ from mbmf.results import comparable
 from mbmf.task import Task, make_task, rollout
 from mbmf.types import Transitions
 
-__all__ = ["main", "run_benchmark"]
+__all__ = ["FULL", "QUICK", "Sizes", "main", "run_benchmark"]
+
+
+@dataclass(frozen=True)
+class Sizes:
+    """The sizes of one benchmark run: the same measurements, smaller for ``--quick``."""
+
+    gemm_n: int  # GEMM matrices (n x n)
+    jl_points: int  # transitions of the J_L models (the sparse one; exact: at most exact_points)
+    exact_points: int
+    jl_batch: int  # policies per batched J_L call, at 20 particles and a sparse GP
+    jl_reference: int  # policies evaluated by the one-at-a-time reference
+    presets: tuple[str, ...]  # the presets whose iterations are timed
+    iterations: int  # timed iterations per trial
+    unzeroed: bool  # time an MBMF iteration without the zeroing too
+    scaling_sizes: tuple[int, ...]  # data-set sizes of the scaling study
+    scaling_particles: tuple[int, ...]
+    scaling_rows: int  # batch x particles of a scaling call
+    accuracy_tasks: tuple[str, ...]
+    accuracy_train: int
+    accuracy_exact: int
+    refit_tasks: tuple[str, ...]
+    refit_rollouts: int
+    refit_restarts: int | None  # restarts of the first fit (None: GPDynamics's default)
+    inducing: int  # inducing inputs of the scaling, accuracy and refit models (0: the default's)
+    min_time: float  # seconds of repeated calls per side-by-side timing
+
+
+FULL = Sizes(
+    gemm_n=2000,
+    jl_points=0,  # 0: the default settings' gp_max_points
+    exact_points=1000,
+    jl_batch=256,
+    jl_reference=5,
+    presets=("paper", "fast"),
+    iterations=4,
+    unzeroed=True,
+    scaling_sizes=(100, 300, 1000, 3000),
+    scaling_particles=(5, 10, 20, 40),
+    scaling_rows=2048,
+    accuracy_tasks=("point-mass", "arm-push"),
+    accuracy_train=1000,
+    accuracy_exact=300,
+    refit_tasks=("point-mass", "arm-push"),
+    refit_rollouts=25,
+    refit_restarts=None,
+    inducing=0,
+    min_time=2.0,
+)
+QUICK = Sizes(
+    gemm_n=1000,
+    jl_points=200,
+    exact_points=150,
+    jl_batch=16,
+    jl_reference=1,
+    presets=("fast",),
+    iterations=1,
+    unzeroed=False,
+    scaling_sizes=(100, 300),
+    scaling_particles=(5, 10, 20),
+    scaling_rows=256,
+    accuracy_tasks=("point-mass",),
+    accuracy_train=200,
+    accuracy_exact=100,
+    refit_tasks=("point-mass",),
+    refit_rollouts=5,
+    refit_restarts=0,
+    inducing=30,
+    min_time=0.5,
+)
 
 
 def _timeit(fn, min_time: float = 0.3, max_reps: int = 50) -> float:
@@ -111,7 +181,13 @@ def predictor_flops(model: GPDynamics, rows: int) -> float:
 
 
 def bench_jl(
-    task: Task, model: GPDynamics, n_particles: int, batch: int, n_ref: int, gemm: float
+    task: Task,
+    model: GPDynamics,
+    n_particles: int,
+    batch: int,
+    n_ref: int,
+    gemm: float,
+    min_time: float = 2.0,
 ) -> dict:
     """Fast ``J_L`` against the GPy reference on the same model and noise; ``gemm`` is the
     machine's GEMM rate (GFLOP/s), which bounds the speed-up at equal arithmetic."""
@@ -122,7 +198,9 @@ def bench_jl(
     plain_model = copy.copy(model)
     plain_model.predictor = replace(model.predictor, flush_tiny=False)
     plain = ModelCost(task, plain_model, noise, cache=False)
-    t_fast, t_plain = (t / batch for t in _timeit_pair(lambda: fast(thetas), lambda: plain(thetas)))
+    t_fast, t_plain = (
+        t / batch for t in _timeit_pair(lambda: fast(thetas), lambda: plain(thetas), min_time)
+    )
     values = fast(thetas)
     t0 = time.perf_counter()
     ref = np.array([reference_model_cost(task, model, noise, th)[0] for th in thetas[:n_ref]])
@@ -146,8 +224,8 @@ def bench_jl(
         "flush_identical": bool(np.array_equal(plain(thetas), values)),
         # The same on policies drawn across the whole search box, as DIRECT samples them,
         # whose particles leave the data.
-        **_box_policies(task, fast, plain, batch),
-        **stage_times(fast, thetas),
+        **_box_policies(task, fast, plain, batch, min_time),
+        **stage_times(fast, thetas, 5 if min_time >= 2.0 else 2),
     }
     if model.predictor.quadratic and np.finfo(np.longdouble).eps < np.finfo(float).eps:
         exact = ExtendedPrecisionPosterior(model)
@@ -158,12 +236,14 @@ def bench_jl(
     return out
 
 
-def _box_policies(task: Task, fast: ModelCost, plain: ModelCost, batch: int) -> dict:
+def _box_policies(
+    task: Task, fast: ModelCost, plain: ModelCost, batch: int, min_time: float = 2.0
+) -> dict:
     """``J_L`` with and without zeroing tiny kernel values on ``batch`` policies uniform in
     the policy box (ms per policy) and whether the two agree bit for bit."""
     rng = np.random.default_rng(3)
     thetas = rng.uniform(task.theta_low, task.theta_high, (batch, task.n_params))
-    t_fast, t_plain = _timeit_pair(lambda: fast(thetas), lambda: plain(thetas))
+    t_fast, t_plain = _timeit_pair(lambda: fast(thetas), lambda: plain(thetas), min_time)
     return {
         "box_jl_ms": 1e3 * t_fast / batch,
         "box_jl_no_flush_ms": 1e3 * t_plain / batch,
@@ -307,8 +387,11 @@ def _unzeroed_model(cfg: Config) -> GPDynamics:
     return dynamics_model(cfg, _UnzeroedGPDynamics)
 
 
-def bench_scaling(task: Task, sizes: list[int], particles: list[int], inducing: int) -> dict:
-    """``J_L`` time per policy against data-set size and particle count, with power laws."""
+def bench_scaling(
+    task: Task, sizes: list[int], particles: list[int], inducing: int, call_rows: int = 2048
+) -> dict:
+    """``J_L`` time per policy against data-set size and particle count, with power laws;
+    ``call_rows`` (policies x particles) per batched call where one policy is cheap."""
     data = collect(task, max(sizes), seed=3)
     rows = []
     for kind, ind in (("exact", None), ("sparse", inducing)):
@@ -318,7 +401,7 @@ def bench_scaling(task: Task, sizes: list[int], particles: list[int], inducing: 
             model.fit(sub, np.random.default_rng(0))  # cost does not depend on the values
             for p in particles if n == sizes[len(sizes) // 2] else [particles[-2]]:
                 # Enough policies to amortise the per-step overhead, few where one is slow.
-                batch = max(1, 2048 // p) if (ind or n <= 300) else 8
+                batch = max(1, call_rows // p) if (ind or n <= 300) else 8
                 noise = draw_common_noise(np.random.default_rng(1), task.horizon, p, task.state_dim)
                 thetas = task.sample_theta(np.random.default_rng(2), batch)
                 jl = ModelCost(task, model, noise, cache=False)
@@ -378,7 +461,9 @@ def bench_sparse_accuracy(task: Task, n_train: int, inducing: int, exact_points:
     return out
 
 
-def bench_refit(task: Task, n_rollouts: int, inducing: int, max_points: int) -> dict:
+def bench_refit(
+    task: Task, n_rollouts: int, inducing: int, max_points: int, restarts: int | None = None
+) -> dict:
     """Dynamics-model fits with GPy's optimiser against :func:`mbmf.models.vfe.fit_vfe`,
     side by side on the same data: the first fit (with restarts) on 3 rollouts, then warm
     refits as the data grow one rollout at a time (as in MB and MBMF(F=1)). Every warm refit
@@ -386,7 +471,8 @@ def bench_refit(task: Task, n_rollouts: int, inducing: int, max_points: int) -> 
     is one comparison, not two diverging chains."""
     rng = np.random.default_rng(0)
     parts = [rollout(task, th).transitions() for th in task.sample_theta(rng, n_rollouts)]
-    models = {b: GPDynamics(max_points=max_points, inducing=inducing, fit_backend=b)
+    extra = {} if restarts is None else {"restarts": restarts}
+    models = {b: GPDynamics(max_points=max_points, inducing=inducing, fit_backend=b, **extra)
               for b in ("gpy", "numpy")}  # fmt: skip
     out = {b: {"refit_times": [], "refit_log_likelihoods": []} for b in models}
     for backend, model in models.items():
@@ -418,12 +504,17 @@ def bench_refit(task: Task, n_rollouts: int, inducing: int, max_points: int) -> 
 
 
 def run_refit(quick: bool, log=print) -> dict:
-    """:func:`bench_refit` on both tasks at the default settings, each summarised in a line."""
-    cfg = Config()
+    """:func:`bench_refit` at the default settings on the tasks of the sizes (:data:`FULL`:
+    both, :data:`QUICK`: the point mass), each summarised in a line."""
+    cfg, sizes = Config(), QUICK if quick else FULL
     out = {}
-    for name in ("point-mass", "arm-push"):
+    for name in sizes.refit_tasks:
         r = bench_refit(
-            make_task(name), 8 if quick else 25, cfg.gp_inducing or 100, cfg.gp_max_points
+            make_task(name),
+            sizes.refit_rollouts,
+            sizes.inducing or cfg.gp_inducing or 100,
+            cfg.gp_max_points,
+            sizes.refit_restarts,
         )
         g, n = r["gpy"], r["numpy"]
         log(
@@ -501,8 +592,10 @@ def machine_info() -> dict:
 
 
 def run_benchmark(quick: bool = False, log=print) -> dict:
-    """Run every part of the benchmark; returns the JSON-ready dictionary."""
-    cfg = Config()
+    """Run every part of the benchmark at the sizes :data:`FULL` (or :data:`QUICK`: the
+    same measurements, smaller, the iterations at the fast preset only); returns the
+    JSON-ready dictionary."""
+    cfg, sizes = Config(), QUICK if quick else FULL
     point = make_task("point-mass")
     result: dict = {
         "quick": quick,
@@ -510,13 +603,13 @@ def run_benchmark(quick: bool = False, log=print) -> dict:
         "settings": cfg.to_dict(),
     }
     with threadpool_limits(limits=1, user_api="blas"):
-        result["gemm_gflops"] = gemm_gflops(1000 if quick else 2000)
+        result["gemm_gflops"] = gemm_gflops(sizes.gemm_n)
         log(f"GEMM (1 BLAS thread): {result['gemm_gflops']:.1f} GFLOP/s")
-        n = 300 if quick else cfg.gp_max_points
+        n = sizes.jl_points or cfg.gp_max_points
         data = collect(point, n)
         jl = {}
         for kind, ind in (("sparse", cfg.gp_inducing or None), ("exact", None)):
-            points = n if ind else min(n, 300 if quick else 1000)
+            points = n if ind else min(n, sizes.exact_points)
             model = GPDynamics(max_points=points, restarts=0, max_iters=50, inducing=ind)
             model.fit(data, np.random.default_rng(0))
             runs = [(kind, cfg.n_particles)]
@@ -528,9 +621,10 @@ def run_benchmark(quick: bool = False, log=print) -> dict:
                     model,
                     n_particles,
                     # About a second per batched call: the exact GP costs 100x more.
-                    (64 if quick else 256) * cfg.n_particles // n_particles // (1 if ind else 16),
-                    n_ref=2 if quick else 5,
+                    sizes.jl_batch * cfg.n_particles // n_particles // (1 if ind else 16),
+                    n_ref=sizes.jl_reference,
                     gemm=result["gemm_gflops"],
+                    min_time=sizes.min_time,
                 )
                 r = jl[name]
                 log(
@@ -566,13 +660,13 @@ def run_benchmark(quick: bool = False, log=print) -> dict:
         result["jl_speedup_bound"] = jl[default]["jl_speedup_bound"]
         result["hot_path_fraction_of_gemm"] = result["hot_path_gflops"] / result["gemm_gflops"]
         its = {}
-        for preset in ("paper", "fast"):
+        for preset in sizes.presets:
             for task_name in ("point-mass", "arm-push"):
                 t = bench_iterations(
                     task_name,
-                    1 if quick else 4,
+                    sizes.iterations,
                     preset=preset,
-                    unzeroed=(preset, task_name) == ("paper", "point-mass"),
+                    unzeroed=sizes.unzeroed and (preset, task_name) == ("paper", "point-mass"),
                 )
                 its.setdefault(preset, {})[task_name] = t
                 log(
@@ -588,24 +682,27 @@ def run_benchmark(quick: bool = False, log=print) -> dict:
                     )
         result["iterations"] = its
         result["fast_preset"] = preset_settings("fast")
-        result["mbmf_iteration_s"] = {k: v["mbmf"]["total"] for k, v in its["paper"].items()}
-        result["mb_iteration_s"] = {k: v["mb"]["total"] for k, v in its["paper"].items()}
-        result["fast_preset_mbmf_iteration_s"] = {
-            k: v["mbmf"]["total"] for k, v in its["fast"].items()
-        }
-        result["fast_preset_mb_iteration_s"] = {k: v["mb"]["total"] for k, v in its["fast"].items()}
-        sizes = [100, 300, 1000] if quick else [100, 300, 1000, 3000]
-        particles = [5, 10, 20] if quick else [5, 10, 20, 40]
-        result["scaling"] = bench_scaling(point, sizes, particles, cfg.gp_inducing or 100)
+        for preset, prefix in (("paper", ""), ("fast", "fast_preset_")):
+            for method in ("mbmf", "mb") if preset in its else ():
+                result[f"{prefix}{method}_iteration_s"] = {
+                    k: v[method]["total"] for k, v in its[preset].items()
+                }
+        result["scaling"] = bench_scaling(
+            point,
+            list(sizes.scaling_sizes),
+            list(sizes.scaling_particles),
+            sizes.inducing or cfg.gp_inducing or 100,
+            sizes.scaling_rows,
+        )
         log(f"scaling laws: {json.dumps(result['scaling']['power_laws'])}")
         result["sparse_accuracy"] = {
             name: bench_sparse_accuracy(
                 make_task(name),
-                300 if quick else 1000,
-                cfg.gp_inducing or 100,
-                150 if quick else 300,
+                sizes.accuracy_train,
+                sizes.inducing or cfg.gp_inducing or 100,
+                sizes.accuracy_exact,
             )
-            for name in (("point-mass",) if quick else ("point-mass", "arm-push"))
+            for name in sizes.accuracy_tasks
         }
         log(f"sparse vs exact: {json.dumps(result['sparse_accuracy'])}")
         result["refit"] = run_refit(quick, log)
@@ -804,7 +901,7 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--quick", action="store_true", help="small sizes, about three minutes")
+    parser.add_argument("--quick", action="store_true", help="small sizes, about a minute")
     parser.add_argument("--json", type=Path, help="write the results to this JSON file")
     parser.add_argument("--markdown", type=Path, help="write the tables to this Markdown file")
     parser.add_argument("--from-json", type=Path, help="do not measure: render this JSON")

@@ -427,15 +427,13 @@ def run_task(
     config = Config(task=task.name, method=method, **settings)
     if store is None:
         return run_trial(config, task=task, progress=progress)
+    from mbmf.experiments import SweepError, run_sweep
+
     store = store if isinstance(store, ResultStore) else ResultStore(store)
-    stored = store.load(config)
-    if stored is not None:
-        return stored
-    prefix = None
-    if config.method == "mb+mf":
-        prefix = store.load(config.replace(method="mb", K=0))
-    result = run_trial(config, task=task, prefix=prefix, progress=progress)
-    store.save(result)
+    try:  # the sweep's store logic: load, MB prefix first (stored), store at once
+        (result,) = run_sweep([config], store, jobs=1, progress=progress)
+    except SweepError as err:
+        raise err.failures[0][1] from None  # the trial's own error, not the sweep's summary
     return result
 
 

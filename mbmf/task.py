@@ -102,31 +102,8 @@ class Task:
             raise ValueError(f"{where}: start_state must be finite, got {s0.tolist()}")
         if int(self.horizon) != self.horizon or self.horizon < 1:
             raise ValueError(f"{where}: horizon must be a positive integer, got {self.horizon!r}")
-        a_lo, a_hi = (
-            _vector(where, "action_low", self.action_low),
-            _vector(where, "action_high", self.action_high),
-        )
-        if a_lo.shape != a_hi.shape:
-            raise ValueError(
-                f"{where}: action_low and action_high must have the same shape (m,), got "
-                f"{a_lo.shape} and {a_hi.shape}"
-            )
-        if np.any(a_lo > a_hi):
-            raise ValueError(
-                f"{where}: action_low must not exceed action_high, got {a_lo.tolist()} and "
-                f"{a_hi.tolist()}"
-            )
-        lo, hi = (
-            _vector(where, "theta_low", self.theta_low),
-            _vector(where, "theta_high", self.theta_high),
-        )
-        if lo.shape != hi.shape:
-            raise ValueError(
-                f"{where}: theta_low and theta_high must have the same shape (d,), got "
-                f"{lo.shape} and {hi.shape}"
-            )
-        if np.any(lo >= hi):
-            raise ValueError(f"{where}: theta box must satisfy theta_low < theta_high")
+        a_lo, a_hi = _bound_pair(where, "action", self.action_low, self.action_high, "(m,)")
+        lo, hi = _bound_pair(where, "theta", self.theta_low, self.theta_high, "(d,)", strict=True)
         phi = np.asarray(self.features(s0[None]))
         if phi.ndim != 2 or phi.shape[0] != 1:
             raise ValueError(f"Task {self.name!r}: features must map (B, n) to (B, p)")
@@ -229,18 +206,64 @@ class Task:
         Raises:
             ValueError: naming what the environment or an argument lacks.
         """
-        return _task_from_env(
-            env,
-            horizon=horizon,
-            cost=cost,
-            name=name,
+        where = f"Task.from_env({env!r})"
+        if not (isinstance(env, str) or callable(env)):
+            raise ValueError(f"{where}: env must be an environment id or a factory")
+        if int(horizon) != horizon or horizon < 1:
+            raise ValueError(f"{where}: horizon must be a positive integer, got {horizon!r}")
+        if not (np.isfinite(theta_bound) and theta_bound > 0):
+            raise ValueError(f"{where}: theta_bound must be positive, got {theta_bound!r}")
+        factory = _EnvFactory(env, int(horizon), start_seed, env_kwargs or {})
+        probe = factory()
+        try:
+            a_space, o_space = probe.action_space, probe.observation_space
+            if not isinstance(a_space, gym.spaces.Box) or len(a_space.shape) != 1:
+                raise ValueError(f"{where}: the action space must be a 1-D Box, got {a_space}")
+            a_lo, a_hi = np.asarray(a_space.low, float), np.asarray(a_space.high, float)
+            if not (np.all(np.isfinite(a_lo)) and np.all(np.isfinite(a_hi))):
+                raise ValueError(f"{where}: the action space must be bounded, got {a_space}")
+            if not isinstance(o_space, gym.spaces.Box) or len(o_space.shape) != 1:
+                raise ValueError(f"{where}: the observation space must be a 1-D Box, got {o_space}")
+            s0 = np.asarray(probe.reset()[0], dtype=float)
+            if not np.all(np.isfinite(s0)):
+                raise ValueError(f"{where}: reset() returned a non-finite state {s0.tolist()}")
+            if features is None:
+                if isinstance(feature_scale, str):
+                    if feature_scale != "auto":
+                        raise ValueError(
+                            f"{where}: feature_scale must be 'auto', an array or None; "
+                            f"got {feature_scale!r}"
+                        )
+                    mean, scale = _random_action_spread(probe, horizon, start_seed)
+                elif feature_scale is None:
+                    mean, scale = np.zeros_like(s0), np.ones_like(s0)
+                else:
+                    scale = np.asarray(feature_scale, float)
+                    if scale.shape != s0.shape or not np.all(np.isfinite(scale) & (scale > 0)):
+                        raise ValueError(
+                            f"{where}: feature_scale must be positive and of shape {s0.shape}"
+                        )
+                    mean = np.zeros_like(s0)
+                features = _Standardised(mean, scale)
+        finally:
+            probe.close()
+        p = np.asarray(features(s0[None])).shape[-1]
+        d = a_lo.size * p
+        if name is None:
+            name = env if isinstance(env, str) else getattr(env, "__name__", type(env).__name__)
+        return cls(
+            name=str(name),
+            make_env=factory,
+            horizon=int(horizon),
+            start_state=s0,
+            running_cost=cost,
             features=features,
-            feature_scale=feature_scale,
-            theta_bound=theta_bound,
-            terminal=terminal,
-            start_seed=start_seed,
-            env_kwargs=env_kwargs,
+            action_low=a_lo,
+            action_high=a_hi,
+            theta_low=np.full(d, -float(theta_bound)),
+            theta_high=np.full(d, float(theta_bound)),
             description=description,
+            terminal=terminal,
         )
 
     def policy(self, theta: np.ndarray, states: np.ndarray) -> np.ndarray:
@@ -312,71 +335,6 @@ class _Standardised:
         return np.concatenate([z, np.ones(z.shape[:-1] + (1,))], axis=-1)
 
 
-def _task_from_env(
-    env, *, horizon, cost, name, features, feature_scale, theta_bound, terminal, start_seed,
-    env_kwargs, description,
-) -> Task:  # fmt: skip
-    where = f"Task.from_env({env!r})"
-    if not (isinstance(env, str) or callable(env)):
-        raise ValueError(f"{where}: env must be an environment id or a factory")
-    if int(horizon) != horizon or horizon < 1:
-        raise ValueError(f"{where}: horizon must be a positive integer, got {horizon!r}")
-    if not (np.isfinite(theta_bound) and theta_bound > 0):
-        raise ValueError(f"{where}: theta_bound must be positive, got {theta_bound!r}")
-    factory = _EnvFactory(env, int(horizon), start_seed, env_kwargs or {})
-    probe = factory()
-    try:
-        a_space, o_space = probe.action_space, probe.observation_space
-        if not isinstance(a_space, gym.spaces.Box) or len(a_space.shape) != 1:
-            raise ValueError(f"{where}: the action space must be a 1-D Box, got {a_space}")
-        a_lo, a_hi = np.asarray(a_space.low, float), np.asarray(a_space.high, float)
-        if not (np.all(np.isfinite(a_lo)) and np.all(np.isfinite(a_hi))):
-            raise ValueError(f"{where}: the action space must be bounded, got {a_space}")
-        if not isinstance(o_space, gym.spaces.Box) or len(o_space.shape) != 1:
-            raise ValueError(f"{where}: the observation space must be a 1-D Box, got {o_space}")
-        s0 = np.asarray(probe.reset()[0], dtype=float)
-        if not np.all(np.isfinite(s0)):
-            raise ValueError(f"{where}: reset() returned a non-finite state {s0.tolist()}")
-        if features is None:
-            if isinstance(feature_scale, str):
-                if feature_scale != "auto":
-                    raise ValueError(
-                        f"{where}: feature_scale must be 'auto', an array or None; "
-                        f"got {feature_scale!r}"
-                    )
-                mean, scale = _random_action_spread(probe, horizon, start_seed)
-            elif feature_scale is None:
-                mean, scale = np.zeros_like(s0), np.ones_like(s0)
-            else:
-                scale = np.asarray(feature_scale, float)
-                if scale.shape != s0.shape or not np.all(np.isfinite(scale) & (scale > 0)):
-                    raise ValueError(
-                        f"{where}: feature_scale must be positive and of shape {s0.shape}"
-                    )
-                mean = np.zeros_like(s0)
-            features = _Standardised(mean, scale)
-    finally:
-        probe.close()
-    p = np.asarray(features(s0[None])).shape[-1]
-    d = a_lo.size * p
-    if name is None:
-        name = env if isinstance(env, str) else getattr(env, "__name__", type(env).__name__)
-    return Task(
-        name=str(name),
-        make_env=factory,
-        horizon=int(horizon),
-        start_state=s0,
-        running_cost=cost,
-        features=features,
-        action_low=a_lo,
-        action_high=a_hi,
-        theta_low=np.full(d, -float(theta_bound)),
-        theta_high=np.full(d, float(theta_bound)),
-        description=description,
-        terminal=terminal,
-    )
-
-
 def _random_action_spread(
     env: gym.Env, horizon: int, seed: int, episodes: int = 10
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -413,6 +371,27 @@ def _vector(where: str, name: str, value) -> np.ndarray:
     if not np.all(np.isfinite(v)):
         raise ValueError(f"{where}: {name} must be finite, got {v.tolist()}")
     return v
+
+
+def _bound_pair(
+    where: str, kind: str, low, high, shape: str, strict: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(low, high)`` of a box as finite 1-D arrays of one shape with ``low <= high``
+    (``low < high`` if ``strict``), or a :class:`ValueError` naming the field."""
+    lo, hi = _vector(where, f"{kind}_low", low), _vector(where, f"{kind}_high", high)
+    if lo.shape != hi.shape:
+        raise ValueError(
+            f"{where}: {kind}_low and {kind}_high must have the same shape {shape}, got "
+            f"{lo.shape} and {hi.shape}"
+        )
+    if np.any(lo >= hi) if strict else np.any(lo > hi):
+        rule = (
+            f"the {kind} box must satisfy {kind}_low < {kind}_high"
+            if strict
+            else f"{kind}_low must not exceed {kind}_high"
+        )
+        raise ValueError(f"{where}: {rule}, got {lo.tolist()} and {hi.tolist()}")
+    return lo, hi
 
 
 _REGISTRY: dict[str, Callable[[], Task]] = {}

@@ -14,6 +14,18 @@ import pytest  # noqa: E402
 
 from mbmf.types import Transitions  # noqa: E402
 
+TINY = dict(
+    iterations=2,
+    n_init=2,
+    n_particles=4,
+    direct_maxfun=40,
+    gp_max_points=50,
+    gp_restarts=0,
+    surface_restarts=0,
+)
+"""The smallest settings that exercise a whole trial (``Config`` fields): a test that needs
+other sizes says which, e.g. ``dict(TINY, iterations=3)``."""
+
 
 def toy_transitions(rng: np.random.Generator, n: int = 200) -> Transitions:
     """A smooth 4-D system with 2 actions (double-integrator-like with a nonlinearity)."""

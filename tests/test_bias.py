@@ -6,12 +6,13 @@ import re
 
 import numpy as np
 import pytest
+from conftest import TINY as _TINY
 
 from mbmf import bias
 from mbmf.notebook import ParameterError
 from mbmf.results import ResultStore, config_key
 
-TINY = dict(iterations=2, n_init=2, n_particles=2, direct_maxfun=25, surface_restarts=0)
+TINY = dict(_TINY, n_particles=2, direct_maxfun=25)
 
 
 def test_configs_run_each_model_and_the_model_free_methods_once():

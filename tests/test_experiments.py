@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import TINY
 
 import mbmf.experiments as experiments
 from mbmf.config import Config, ConfigError
@@ -34,16 +35,6 @@ from mbmf.experiments import (
 )
 from mbmf.loop import run_trial
 from mbmf.results import ResultStore, comparable
-
-TINY = dict(
-    iterations=2,
-    n_init=2,
-    n_particles=4,
-    direct_maxfun=40,
-    gp_max_points=50,
-    gp_restarts=0,
-    surface_restarts=0,
-)
 
 
 def tiny(method: str, seed: int = 0, **kw) -> Config:

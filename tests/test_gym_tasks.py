@@ -10,6 +10,7 @@ import logging
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import TINY as _TINY
 
 from mbmf.config import Config, preset_settings
 from mbmf.loop import run_task
@@ -19,17 +20,7 @@ from mbmf.results import ResultStore, comparable
 from mbmf.task import FixedStart, Task, rollout
 
 # Tiny settings: seconds per trial, every part of the loop exercised.
-TINY = dict(
-    iterations=2,
-    n_init=2,
-    n_particles=2,
-    direct_maxfun=20,
-    polish=20,
-    gp_max_points=60,
-    gp_inducing=10,
-    gp_restarts=0,
-    surface_restarts=0,
-)
+TINY = dict(_TINY, n_particles=2, direct_maxfun=20, polish=20, gp_max_points=60, gp_inducing=10)
 
 
 def reacher_cost(s: np.ndarray) -> np.ndarray:
@@ -247,6 +238,18 @@ def test_run_task_with_a_custom_model_stores_it_under_its_own_key_and_resumes(re
     assert [r.cost for r in again.records] == [r.cost for r in custom.records]
     with pytest.raises(ValueError, match="a model factory needs model_name"):
         run_task(reacher, "mb", model=lambda cfg: _Zero(), **kw)
+    # A trial that fails raises its own error (not the sweep's summary), and is not stored.
+    with pytest.raises(ZeroDivisionError):
+        run_task(reacher, "mb", model=lambda cfg: 1 / 0, model_name="boom", store=store, **kw)
+    assert len(store.configs()) == 2
+
+
+def test_run_task_mb_mf_stores_its_mb_prefix_and_equals_the_run_without_a_store(reacher, tmp_path):
+    store = ResultStore(tmp_path)
+    kw = dict(seed=2, K=1, **TINY)
+    stored = run_task(reacher, "mb+mf", store=store, **kw)
+    assert sorted(c.method for c in store.configs()) == ["mb", "mb+mf"]
+    assert comparable(stored) == comparable(run_task(reacher, "mb+mf", **kw))
 
 
 def test_run_task_takes_a_preset_and_lets_fields_win(reacher):

@@ -9,6 +9,7 @@ import GPy
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import TINY as _TINY
 
 import mbmf
 from mbmf.config import Config, ConfigError
@@ -16,15 +17,7 @@ from mbmf.loop import run_task, run_trial
 from mbmf.models import GPDynamics
 from mbmf.task import SimulationDivergedError, Task
 
-TINY = dict(
-    iterations=3,
-    n_init=2,
-    n_particles=4,
-    direct_maxfun=60,
-    gp_max_points=60,
-    gp_restarts=0,
-    surface_restarts=0,
-)
+TINY = dict(_TINY, iterations=3, direct_maxfun=60, gp_max_points=60)
 
 
 class Cart(gym.Env):

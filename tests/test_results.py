@@ -9,6 +9,7 @@ import re
 from dataclasses import fields
 
 import pytest
+from conftest import TINY
 
 import mbmf
 from mbmf.config import Config, ConfigError
@@ -24,16 +25,6 @@ from mbmf.results import (
     results_frame,
     trial_from_dict,
     trial_to_dict,
-)
-
-TINY = dict(
-    iterations=2,
-    n_init=2,
-    n_particles=4,
-    direct_maxfun=40,
-    gp_max_points=50,
-    gp_restarts=0,
-    surface_restarts=0,
 )
 
 
