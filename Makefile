@@ -27,7 +27,7 @@ $(STAMP): environment.lock pyproject.toml
 	@touch $(STAMP)
 
 test: setup
-	$(PY) -m pytest tests notebooks --nbval
+	$(PY) -m pytest tests notebooks examples --nbval
 
 reproduce: setup
 	$(PY) -m mbmf.reproduce

@@ -468,6 +468,88 @@ def notebooks(trials: int) -> dict[str, list]:
     return nbs
 
 
+EXAMPLE_DEFAULTS = {"trials": 5, "iterations": 20, "seed": 0, "F": 5, "preset": "fast"}
+"""The settings of the committed example run (``examples/reacher.ipynb``)."""
+
+
+EXAMPLE_SHOWS = (
+    "**What it shows** (the committed results: version 0.1.0, the fast preset, 5 trials, so "
+    "the direction only). The final best cost, mean and standard deviation over trials: MB "
+    "22.1 +- 16.5, MBMF (F=5) 44.2 +- 14.8, MF 51.2 +- 9.6, random search 61.3 +- 2.6. On "
+    "this 22-parameter task the learned model carries the search: MB ends best, MBMF gains "
+    "on MF but trails MB (as on the paper's tasks at this version, see the README's "
+    "Results), and MF, with 23 executions in 22 dimensions, ends little better than random "
+    "search. MB's spread is one seed: it ends at 14.6-15.1 on four of the five and at 51.6 "
+    "on the fifth."
+)
+
+
+def examples() -> dict[str, list]:
+    """The notebooks of ``examples/``: the package on a task it did not write."""
+    params = {k: repr(v) for k, v in EXAMPLE_DEFAULTS.items()}
+    check_args = ", ".join(f"{k}={k}" for k in params)
+    defaults = ", ".join(f"{k}={v!r}" for k, v in EXAMPLE_DEFAULTS.items())
+    return {
+        "reacher": [
+            new_markdown_cell(
+                "# Your own task: Gymnasium's Reacher-v5\n\n"
+                "MF, MB and MBMF (and random search) on a stock Gymnasium environment that "
+                "this package did not write: the two-joint `Reacher-v5` of MuJoCo, made into "
+                "a task of Algorithm 1 by `mbmf.Task.from_env` (a fixed start, the time "
+                "limit set to the horizon, the policy linear in the standardised "
+                "observation; see the README's *Your own task*). The cost is the squared "
+                "distance of the fingertip to the target, summed over the 50 steps of an "
+                "episode. The policy has d = 2 x 11 = 22 parameters, against 6 and 8 in the "
+                "paper's tasks.\n\n"
+                "The trials are stored in `examples/results/`; trials that are not stored "
+                "are computed (with a progress bar) and stored, so any setting works: "
+                "`papermill examples/reacher.ipynb out.ipynb -p trials 10 -p preset paper`."
+                " They run in this process: the task is defined here, so the workers of a "
+                "parallel sweep would not know it (register it in a module they import, "
+                "`mbmf.task.register_task`, for that)."
+            ),
+            _parameters(params),
+            new_code_cell(
+                "%matplotlib inline\n"
+                "import numpy as np\n\n"
+                "import mbmf\n"
+                "from mbmf import notebook, plots\n"
+                "from mbmf.paths import ROOT\n"
+                "from mbmf.results import ResultStore\n"
+                "from mbmf.task import register_task\n\n"
+                f"p = notebook.check({check_args})\n\n\n"
+                "def cost(s):  # l(s), batched (..., 10) -> (...): fingertip to target, squared\n"
+                "    return 100.0 * np.sum(s[..., 8:10] ** 2, axis=-1)\n\n\n"
+                'task = mbmf.Task.from_env("Reacher-v5", horizon=50, cost=cost, name="reacher")\n'
+                "register_task(task.name, lambda: task)\n"
+                'labels = [f"MBMF (F={p[\'F\']})", "MB", "MF", "Random"]\n'
+                'print(f"{task.name}: n = {task.state_dim} state entries, m = {task.action_dim} '
+                'actions, d = {task.n_params} policy parameters")'
+            ),
+            _load(
+                'store = ResultStore(ROOT / "examples" / "results")\n'
+                "frame = notebook.results(\n"
+                '    task.name, labels, trials=p["trials"], iterations=p["iterations"], '
+                'seed=p["seed"],\n    preset=p["preset"], store=store,\n)'
+            ),
+            new_code_cell("print(notebook.describe(frame))"),
+            new_code_cell(
+                "title = f\"Reacher-v5, {p['trials']} trials, {p['preset']} preset\"\n"
+                "fig = plots.learning_curves(frame, labels, title=title)\n"
+                f"committed = p == dict({defaults})\n"
+                'plots.save(fig, "example_reacher" if committed else "example_reacher_custom")\n'
+                "fig"
+            ),
+            new_markdown_cell(
+                "The final best cost of each method (mean, standard deviation over trials, "
+                "number of trials):"
+            ),
+            new_code_cell("notebook.final_costs(frame)"),
+            new_markdown_cell(EXAMPLE_SHOWS),
+        ]
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--trials", type=int, default=30)
@@ -478,10 +560,13 @@ def main() -> None:
     folder = ROOT / "notebooks"
     folder.mkdir(exist_ok=True)
     all_cells = notebooks(args.trials)
-    unknown = sorted(set(args.only or ()) - set(all_cells))
+    known = [*all_cells, *examples()]
+    unknown = sorted(set(args.only or ()) - set(known))
     if unknown:
-        parser.error(f"unknown notebook(s) {', '.join(unknown)}; known: {', '.join(all_cells)}")
-    for name, cells in all_cells.items():
+        parser.error(f"unknown notebook(s) {', '.join(unknown)}; known: {', '.join(known)}")
+    written = [(folder, name, cells) for name, cells in all_cells.items()]
+    written += [(ROOT / "examples", name, cells) for name, cells in examples().items()]
+    for folder, name, cells in written:
         if args.only and name not in args.only:
             continue
         for i, cell in enumerate(cells):
@@ -493,8 +578,9 @@ def main() -> None:
             "language": "python",
         }
         nb.metadata["language_info"] = {"name": "python"}
+        folder.mkdir(exist_ok=True)
         nbformat.write(nb, folder / f"{name}.ipynb")
-        print(f"wrote notebooks/{name}.ipynb")
+        print(f"wrote {folder.name}/{name}.ipynb")
 
 
 if __name__ == "__main__":

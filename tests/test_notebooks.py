@@ -197,27 +197,43 @@ def test_committed_notebook_is_executed_and_clean(name):
         assert marker not in text, marker
 
 
-def test_committed_notebooks_match_their_generator():
-    """The notebooks are written by scripts/make_notebooks.py: the same cells (sources), and
-    the same parameter names (their values may have been set by ``mbmf reproduce``)."""
+def _generator():
     spec = importlib.util.spec_from_file_location(
         "make_notebooks", ROOT / "scripts" / "make_notebooks.py"
     )
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    generated = module.notebooks(30)
+    return module
+
+
+def _sources(cells) -> list[str]:
+    """The cells' sources, the values of the parameters cell left out."""
+    return [
+        re.sub(r"(?m)^(\w+) = .*$", r"\1 = ...", c.source)
+        if "parameters" in c.metadata.get("tags", [])
+        else c.source
+        for c in cells
+    ]
+
+
+def test_committed_notebooks_match_their_generator():
+    """The notebooks are written by scripts/make_notebooks.py: the same cells (sources), and
+    the same parameter names (their values may have been set by ``mbmf reproduce``)."""
+    generated = _generator().notebooks(30)
     assert sorted(generated) == sorted(NOTEBOOKS)
-
-    def sources(cells):
-        return [
-            re.sub(r"(?m)^(\w+) = .*$", r"\1 = ...", c.source)
-            if "parameters" in c.metadata.get("tags", [])
-            else c.source
-            for c in cells
-        ]
-
     for name, cells in generated.items():
-        assert sources(_committed(name).cells) == sources(cells), name
+        assert _sources(_committed(name).cells) == _sources(cells), name
+
+
+def test_committed_examples_match_their_generator_and_are_executed():
+    module = _generator()
+    examples = module.examples()
+    assert sorted(p.stem for p in (ROOT / "examples").glob("*.ipynb")) == sorted(examples)
+    for name, cells in examples.items():
+        committed = nbformat.read(ROOT / "examples" / f"{name}.ipynb", as_version=4)
+        assert [c.source for c in committed.cells] == [c.source for c in cells], name
+        code = [c for c in committed.cells if c.cell_type == "code"]
+        assert all(c.execution_count for c in code), f"{name} is not executed"
 
 
 def _execute(tmp_path, name: str, **parameters):
