@@ -218,11 +218,14 @@ def test_cost_and_features_are_batched() -> None:
 def test_task_definition(task: mbmf.Task) -> None:
     assert task.state_dim == 8 and task.action_dim == 2 and task.n_features == 6
     assert task.n_params == 12 and task.horizon == ARM_PUSH_HORIZON
-    assert task.description
-    # theta ~ N(0, I) is mostly inside the box.
-    draws = np.random.default_rng(0).standard_normal((2000, task.n_params))
-    inside = np.all((draws >= task.theta_low) & (draws <= task.theta_high), axis=1)
+    # The initial policies: theta ~ N(0, I) clipped to the box, mostly inside it.
+    thetas = task.sample_theta(np.random.default_rng(0), 2000)
+    assert thetas.shape == (2000, 12)
+    assert np.all((thetas >= task.theta_low) & (thetas <= task.theta_high))
+    inside = np.all((thetas > task.theta_low) & (thetas < task.theta_high), axis=1)
     assert inside.mean() > 0.9
+    np.testing.assert_allclose(thetas.mean(0), 0.0, atol=0.1)
+    np.testing.assert_allclose(thetas.std(0), 1.0, atol=0.1)  # N(0, I), not uniform
 
 
 def test_sample_theta_is_the_generators_normal_draws_clipped_to_the_box(task: mbmf.Task) -> None:

@@ -55,8 +55,26 @@ def fitted(request) -> GPDynamics:
     return model
 
 
-def test_implements_interface(fitted):
+def test_predicts_held_out_transitions_better_than_no_change_and_a_linear_model(fitted):
+    """A fitted model does its job: on new transitions of the same smooth system its mean is
+    far closer than "no change" and than least squares on ``[s, a, 1]``, with a positive
+    predictive variance of the right shape."""
     assert isinstance(fitted, DynamicsModel)
+    train = toy_transitions(np.random.default_rng(0), 200)
+    test = toy_transitions(np.random.default_rng(7), 300)
+    mean, var = fitted.predict(test.states, test.actions)
+    assert mean.shape == var.shape == test.states.shape
+    assert np.all(np.isfinite(mean)) and np.all(var > 0)
+
+    def rmse(pred):
+        return float(np.sqrt(np.mean((pred - test.next_states) ** 2)))
+
+    def design(data):
+        return np.hstack([data.states, data.actions, np.ones((len(data.states), 1))])
+
+    W = np.linalg.lstsq(design(train), train.next_states, rcond=None)[0]
+    assert rmse(mean) < 0.1 * rmse(test.states)  # "no change"
+    assert rmse(mean) < 0.5 * rmse(design(test) @ W)  # the linear model
 
 
 def test_fast_prediction_equals_gpy(fitted):

@@ -15,7 +15,7 @@ import mbmf
 from mbmf.config import Config, ConfigError
 from mbmf.loop import run_task, run_trial
 from mbmf.models import GPDynamics
-from mbmf.task import SimulationDivergedError, Task
+from mbmf.task import SimulationDivergedError, Task, rollout
 
 TINY = dict(_TINY, iterations=3, direct_maxfun=60, gp_max_points=60)
 
@@ -92,6 +92,23 @@ def test_tiny_runs_on_both_tasks(task, method, extra):
         assert np.all(np.isfinite(jl))
     if method == "mbmf":  # F=2: refit after iteration 2 only (not after the last)
         assert [r.model_refit for r in result.records[cfg.n_init :]] == [False, True, False]
+
+
+def test_mb_proposes_the_minimiser_of_j_l():
+    """MB's proposals minimise J_L: with the true simulator as the model (J_L = J) and the
+    search polished from the best policies seen, each proposal's J_L is at most the best
+    cost so far and below the median of random policies. (A loop that ran any other policy,
+    e.g. a random theta, fails this; the runs-without-error tests would not notice.)"""
+    cfg = Config(task="point-mass", method="mb", model="oracle", seed=3, **dict(TINY, polish=40))
+    records = run_trial(cfg).records
+    task = mbmf.make_task("point-mass")
+    randoms = task.sample_theta(np.random.default_rng(11), 20)
+    random_costs = [rollout(task, th).cost for th in randoms]
+    for previous, r in zip(records[cfg.n_init - 1 : -1], records[cfg.n_init :], strict=True):
+        assert r.phase == "mb"
+        np.testing.assert_allclose(r.model_cost, r.cost, rtol=1e-12)  # the oracle: J_L = J
+        assert r.model_cost <= previous.best_cost + 1e-9
+        assert r.model_cost < np.median(random_costs)
 
 
 def test_all_methods_start_from_the_same_initial_data():

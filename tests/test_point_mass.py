@@ -86,10 +86,13 @@ def test_task_shapes_and_box(task: mbmf.Task) -> None:
     assert task.policy(np.ones(8), states).shape == (3, 7, 2)
     np.testing.assert_array_equal(task.theta_low, -3.0)
     np.testing.assert_array_equal(task.theta_high, 3.0)
-    # Initial policies theta ~ N(0, I) lie in the box (up to the rare clipped entry).
-    raw = np.random.default_rng(1).standard_normal((10_000, 8))
-    assert np.mean(np.all(np.abs(raw) <= 3.0, axis=1)) > 0.97
-    assert task.description
+    # The initial policies (Algorithm 1, line 1): theta ~ N(0, I), clipped to the box.
+    thetas = task.sample_theta(np.random.default_rng(1), 10_000)
+    assert thetas.shape == (10_000, 8)
+    assert np.all((thetas >= task.theta_low) & (thetas <= task.theta_high))
+    assert abs(np.mean(np.abs(thetas) < 3.0) - 0.9973) < 0.002  # P(|z| < 3), the rest clipped
+    np.testing.assert_allclose(thetas.mean(0), 0.0, atol=0.05)
+    np.testing.assert_allclose(thetas.std(0), 1.0, atol=0.03)
 
 
 def test_xml_layout_matches_constants() -> None:
