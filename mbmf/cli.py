@@ -754,11 +754,28 @@ def restore_parameters(nb, original, names: Sequence[str]) -> None:
 
 def strip_run_metadata(nb) -> None:
     """Remove what makes an executed notebook differ between runs and machines but is not
-    output: papermill's metadata (paths, timestamps, durations) and cell execution times."""
+    output: papermill's metadata (paths, timestamps, durations) and cell execution times;
+    and join consecutive pieces of one output stream (where the kernel's buffer happened to
+    be flushed depends on timing, not on what was printed)."""
     nb.metadata.pop("papermill", None)
     for cell in nb.cells:
         cell.metadata.pop("papermill", None)
         cell.metadata.pop("execution", None)
+        outputs = cell.get("outputs")
+        if not outputs:
+            continue
+        joined = []
+        for out in outputs:
+            prev = joined[-1] if joined else None
+            if (
+                prev is not None
+                and out.get("output_type") == prev.get("output_type") == "stream"
+                and out.get("name") == prev.get("name")
+            ):
+                prev["text"] = "".join(prev["text"]) + "".join(out["text"])
+            else:
+                joined.append(out)
+        cell["outputs"] = joined
 
 
 def _display(path: Path) -> str:

@@ -708,3 +708,30 @@ def test_run_notebook_leaves_jobs_as_committed_and_the_kernel_quiet(tmp_path, ca
     assert done.cells[1].outputs[0]["text"] == "ran with 4 half-jobs\n"  # it ran with 2
     assert sorted(p.name for p in tmp_path.iterdir()) == ["tiny.ipynb"]
     assert "without encryption" not in capfd.readouterr().err
+
+
+def test_strip_run_metadata_joins_the_pieces_of_one_stream():
+    """Where the kernel flushed its buffer depends on timing: the committed text must not."""
+    import nbformat
+
+    from mbmf.cli import strip_run_metadata
+
+    cell = nbformat.v4.new_code_cell("print(1); print(2)")
+    cell.outputs = [
+        nbformat.v4.new_output("stream", name="stdout", text="a\n"),
+        nbformat.v4.new_output("stream", name="stdout", text="b\n"),
+        nbformat.v4.new_output("stream", name="stderr", text="warn\n"),
+        nbformat.v4.new_output("execute_result", data={"text/plain": "3"}, execution_count=1),
+        nbformat.v4.new_output("stream", name="stdout", text="c\n"),
+    ]
+    cell.metadata["execution"] = {"iopub.status.busy": "2026-01-01"}
+    nb = nbformat.v4.new_notebook(cells=[cell], metadata={"papermill": {"duration": 1.0}})
+    strip_run_metadata(nb)
+    assert "papermill" not in nb.metadata and "execution" not in cell.metadata
+    assert [(o.output_type, o.get("name"), o.get("text")) for o in cell.outputs] == [
+        ("stream", "stdout", "a\nb\n"),
+        ("stream", "stderr", "warn\n"),
+        ("execute_result", None, None),
+        ("stream", "stdout", "c\n"),
+    ]
+    nbformat.validate(nb)
