@@ -1,8 +1,8 @@
 # mbmf: one command to set up and reproduce the paper, one to set up and run the tests.
 #   make reproduce   # set up (system libs, .venv from environment.lock), then every figure and table
 #   make test        # set up, then the test suite (the command CI runs)
-# Other targets: make reproduce-fast (every figure and table at the fast preset, under an hour
-# on two cores without stored results), make lab (JupyterLab on the notebooks), make setup,
+# Other targets: make reproduce-fast (every figure and table of the shown set at its fast preset,
+# stored), make lab (JupyterLab on the notebooks), make setup,
 # make lint, make bench, make lock.
 
 PYTHON ?= python3.11

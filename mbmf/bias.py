@@ -199,12 +199,14 @@ def _task_panels(frame: pd.DataFrame, task: str, ax, ax2) -> None:
     ax2.set_title(f"{task}: learning curves per model")
 
 
-def check(*, tasks, models, F, trials, seed, preset, jobs) -> dict:
+def check(*, tasks, models, F, trials, seed, preset, jobs, version=None) -> dict:
     """The bias notebook's parameters, checked (:class:`mbmf.notebook.ParameterError`
     names the first bad one): ``tasks`` a non-empty list of the paper's tasks, ``models``
     a list of registered models (empty: each task's :data:`BIAS_MODELS`), ``F`` 0 (each
     task's :data:`BIAS_F`) or a period, and the usual ``trials``, ``seed``, ``preset``,
-    ``jobs`` (:func:`mbmf.notebook.check`)."""
+    ``jobs`` and ``version`` (the result set; default this version's,
+    :func:`mbmf.notebook.check`)."""
+    import mbmf
     from mbmf.notebook import ParameterError
     from mbmf.notebook import check as check_common
 
@@ -217,7 +219,8 @@ def check(*, tasks, models, F, trials, seed, preset, jobs) -> dict:
             )
     if isinstance(F, bool) or not isinstance(F, int) or F < 0:
         raise ParameterError(f"parameter F must be 0 (the paper's per task) or a period; got {F!r}")
-    out = check_common(trials=trials, seed=seed, preset=preset, jobs=jobs)
+    version = mbmf.__version__ if version is None else version
+    out = check_common(trials=trials, seed=seed, preset=preset, jobs=jobs, version=version)
     if models:
         out |= check_common(models=models)
     out |= {"tasks": tuple(tasks), "models": tuple(models), "F": int(F)}
@@ -230,7 +233,8 @@ def results(task: str, params: dict, *, store=None, progress: bool = True) -> pd
     from mbmf.config import preset_settings
     from mbmf.experiments import run_sweep
     from mbmf.models import make_model
-    from mbmf.results import ResultStore, results_frame
+    from mbmf.notebook import ParameterError, result_store
+    from mbmf.results import results_frame
 
     models = list(params["models"]) or list(BIAS_MODELS[task])
     usable = []
@@ -240,15 +244,19 @@ def results(task: str, params: dict, *, store=None, progress: bool = True) -> pd
         except ValueError:
             continue
         usable.append(model)
+    store = result_store(params.get("version"), store)
+    try:
+        settings = preset_settings(params["preset"], store.version)
+    except ValueError as err:
+        raise ParameterError(str(err)) from err
     configs = bias_configs(
         task,
         usable,
         F=params["F"] or None,
         trials=params["trials"],
         seed=params["seed"],
-        **preset_settings(params["preset"]),
+        **settings,
     )
-    store = ResultStore() if store is None else store
     done = run_sweep(configs, store, jobs=params["jobs"], progress=progress)
     return results_frame(done)
 

@@ -3,9 +3,14 @@
 ::
 
     mbmf run --task point-mass --method mbmf --F 10 --trials 30 [--jobs 2]
-    mbmf status [--preset fast]
+    mbmf status [--preset fast] [--version 0.1.0]
     mbmf reproduce [--jobs N] [--scheduler tcp://host:8786] [--no-notebooks] [--no-sweep]
     mbmf reproduce --preset fast --jobs 2      # the whole paper at the fast preset
+    mbmf reproduce --version 0.2.0 --jobs 2    # this version's paper set (computed if missing)
+
+A result set is a package version and a preset: ``status`` shows this version's paper set by
+default, ``reproduce`` the one the committed notebooks show
+(:data:`mbmf.notebook.SHOWN_VERSION`); another version's trials are read, never computed.
 
 Every setting of :class:`mbmf.config.Config` has an option (defaults: ``Config``'s, or those
 of ``--preset``, :data:`mbmf.config.PRESETS`; an option given explicitly wins).
@@ -104,6 +109,18 @@ def _add_preset(p: argparse.ArgumentParser, what: str) -> None:
     )
 
 
+def _add_version(p: argparse.ArgumentParser, default: str, what: str) -> None:
+    from mbmf.config import PRESETS_BY_VERSION
+
+    p.add_argument(
+        "--version",
+        default=None,
+        metavar="V",
+        help=f"package version of the result set {what}: {', '.join(PRESETS_BY_VERSION)} "
+        f"(default {default}); another version's trials are read, never computed",
+    )
+
+
 def _add_parallel(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--jobs", type=int, default=1, metavar="N", help="worker processes (joblib); -1: all"
@@ -180,6 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     status = sub.add_parser("status", help="what is stored, what is missing of the paper set")
     _add_preset(status, "the paper set shown")
+    _add_version(status, "this version's", "shown")
     _add_common(status)
 
     rep = sub.add_parser(
@@ -193,6 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
         "parameters (the trials they need that are missing are still computed)",
     )
     _add_preset(rep, "the paper set and the notebooks")
+    _add_version(rep, "the one the notebooks show, mbmf.notebook.SHOWN_VERSION", "reproduced")
     rep.add_argument(
         "--out",
         metavar="DIR",
@@ -300,7 +319,15 @@ def _store(args):
         raise _UsageError(
             "--results is empty; name a folder (the current one is '.') or leave it out"
         )
-    return ResultStore(args.results)
+    version = getattr(args, "version", None)
+    if version is not None:
+        from mbmf.config import PRESETS_BY_VERSION
+
+        if version not in PRESETS_BY_VERSION:
+            raise _UsageError(
+                f"--version must be one of {', '.join(PRESETS_BY_VERSION)}; got {version!r}"
+            )
+    return ResultStore(args.results, version=version)
 
 
 def _check_parallel(args) -> None:
@@ -416,14 +443,17 @@ def _check_method_options(args, cfg) -> None:
 _NAMED_BY_LABEL = {"task", "method", "K", "F", "seed", "iterations"}
 
 
-def _changed_settings(config) -> str:
+def _changed_settings(config, base: dict | None = None) -> str:
     """``"n_particles=10, surface_lengthscale_prior=0"``: the settings of a
-    :class:`~mbmf.config.Config` that differ from the defaults, besides those its label
-    and task name."""
+    :class:`~mbmf.config.Config` that differ from those of the same method with the
+    settings ``base`` (default: none, i.e. the defaults; e.g. a version's paper preset),
+    besides those its label and task name."""
+    ref = config.replace(**{**_config_defaults(), **(base or {}), "task": config.task})
+    ref = ref.replace(**{name: getattr(config, name) for name in _NAMED_BY_LABEL})
     return ", ".join(
         f"{name}={getattr(config, name)}"
-        for name, default in _config_defaults().items()
-        if name not in _NAMED_BY_LABEL and getattr(config, name) != default
+        for name in _config_defaults()
+        if name not in _NAMED_BY_LABEL and getattr(config, name) != getattr(ref, name)
     )
 
 
@@ -433,21 +463,44 @@ def _set_name(preset: str) -> str:
 
 
 def _status(args) -> int:
-    from mbmf.config import PRESETS, preset_settings
-    from mbmf.experiments import PAPER, compute_projection, describe_estimate, paper_configs
+    import mbmf
+    from mbmf.config import PRESETS_BY_VERSION, preset_settings
+    from mbmf.experiments import (
+        PAPER,
+        compute_projection,
+        describe_estimate,
+        paper_configs,
+        reference_configs,
+    )
+    from mbmf.notebook import SHOWN_VERSION
 
-    settings = preset_settings(args.preset)
-    named = _set_name(args.preset)
     store = _store(args)
+    settings = preset_settings(args.preset, store.version)
+    named = _set_name(args.preset)
     store.check_readable()
     stored = store.configs()
-    print(f"results folder: {_display(store.root)} (mbmf {store.version})")
+    current = store.version == mbmf.__version__
+    which = "this version" if current else f"read only; this is mbmf {mbmf.__version__}"
+    print(f"results folder: {_display(store.root)} (result set of mbmf {store.version}, {which})")
+    if store.version != SHOWN_VERSION:
+        print(
+            f"the committed notebooks show the mbmf {SHOWN_VERSION} paper set "
+            f"(mbmf status --version {SHOWN_VERSION}) until this version's is complete"
+        )
+    else:
+        print("the committed notebooks show this result set")
     print(f"stored trials: {len(stored)}")
     paper_keys = set()
     projected, timed, unknown = 0.0, 0, 0
+    complete_seeds: set[int] | None = None
     for task in PAPER:
-        configs = paper_configs(task, **settings)
+        # The 17 configurations of Tables 1-2 and random search, their reference row.
+        configs = paper_configs(task, **settings) + reference_configs(task, **settings)
         paper_keys |= {store.key(c) for c in configs}
+        have = {store.key(c) for c in stored}
+        seeds = {c.seed for c in configs}
+        seeds -= {c.seed for c in configs if store.key(c) not in have}
+        complete_seeds = seeds if complete_seeds is None else complete_seeds & seeds
         print(f"\n{named}, {task} ({configs[0].iterations} iterations):")
         for row in compute_projection(store, configs).itertuples():
             want = row.stored + row.missing
@@ -460,26 +513,34 @@ def _status(args) -> int:
                 timed += row.missing
             elif row.missing:
                 unknown += row.missing
-    if timed or unknown:
+    print(f"\nseeds complete on both tasks (every configuration): {_seed_ranges(complete_seeds)}")
+    if (timed or unknown) and not current:
+        print(
+            f"\n{timed + unknown} trials are missing from this released set; mbmf "
+            f"{mbmf.__version__} cannot compute them (they are mbmf {store.version}'s)"
+        )
+    elif timed or unknown:
         print(
             f"\ncompute of the {timed + unknown} missing trials: "
             + describe_estimate(projected, timed, unknown)
         )
-    for name in PRESETS:
-        if name == args.preset:
+    for name, other in PRESETS_BY_VERSION[store.version].items():
+        if name == args.preset or other == settings:  # e.g. revised = paper since 0.2.0
             continue
-        keys = {store.key(c) for task in PAPER for c in paper_configs(task, **PRESETS[name])}
+        keys = {store.key(c) for task in PAPER for c in paper_configs(task, **other)}
         have = sum(store.key(c) in keys for c in stored)
         if have:
             print(
                 f"\n{_set_name(name)}: {have}/{len(keys)} trials stored "
-                f"(mbmf status --preset {name})"
+                f"(mbmf status --preset {name}"
+                + ("" if current else f" --version {store.version}")
+                + ")"
             )
         paper_keys |= keys
     others: dict[tuple, int] = {}
     for c in stored:
         if store.key(c) not in paper_keys:
-            k = (c.task, c.label, c.iterations, _changed_settings(c))
+            k = (c.task, c.label, c.iterations, _changed_settings(c, settings))
             others[k] = others.get(k, 0) + 1
     if others:
         print("\nother configurations stored:")
@@ -539,6 +600,19 @@ def _status(args) -> int:
     return 0
 
 
+def _seed_ranges(seeds) -> str:
+    """``"0-5, 8"`` for ``{0, 1, 2, 3, 4, 5, 8}``; ``"none"`` when empty."""
+    seeds = sorted(seeds or ())
+    if not seeds:
+        return "none"
+    runs, start = [], seeds[0]
+    for prev, nxt in zip(seeds, [*seeds[1:], None], strict=True):
+        if nxt is None or nxt != prev + 1:  # a run ends at prev
+            runs.append(f"{start}" if start == prev else f"{start}-{prev}")
+            start = nxt
+    return ", ".join(runs)
+
+
 def _optimal_policies(store) -> list[dict]:
     folder = store.root / "optimal"
     docs = [store.read_json(p.relative_to(store.root)) for p in sorted(folder.glob("*.json"))]
@@ -554,9 +628,12 @@ def _reproduce(args) -> int:
         paper_configs,
         reference_configs,
     )
+    from mbmf.notebook import SHOWN_VERSION
     from mbmf.paths import notebooks_dir
 
-    settings = preset_settings(args.preset)
+    if args.version is None:
+        args.version = SHOWN_VERSION
+    shown = args.version == SHOWN_VERSION
     _check_parallel(args)
     if args.no_sweep and args.no_notebooks:
         raise _UsageError("--no-sweep and --no-notebooks together leave nothing to do")
@@ -565,6 +642,7 @@ def _reproduce(args) -> int:
     if args.no_sweep and args.scheduler is not None:
         raise _UsageError("--scheduler is for the paper sweep; the notebooks run here (use --jobs)")
     store = _store(args)
+    settings = preset_settings(args.preset, store.version)
     store.check_writable()
     if not args.no_sweep:
         client = _client(args)
@@ -572,7 +650,10 @@ def _reproduce(args) -> int:
         try:
             missing = store.missing(configs)
             named = "paper set" if args.preset == "paper" else f"paper set ({args.preset} preset)"
-            print(f"{named}: {len(configs) - len(missing)}/{len(configs)} trials stored")
+            print(
+                f"{named} of mbmf {store.version}: {len(configs) - len(missing)}/{len(configs)} "
+                "trials stored"
+            )
             # Random search, the tables' reference row: seconds for all of it.
             configs += [c for task in PAPER for c in reference_configs(task, **settings)]
             _sweep(configs, store, client, args)
@@ -610,11 +691,12 @@ def _reproduce(args) -> int:
         notebooks = kept
     wanted = {"jobs": args.jobs} if args.no_sweep else {"trials": PAPER_TRIALS, "jobs": args.jobs}
     wanted["preset"] = args.preset
-    out = (
-        args.out
-        if args.out is not None
-        else (None if args.preset == "paper" else f"reproduce-{args.preset}")
-    )
+    wanted["version"] = store.version
+    out = args.out
+    if out is None and not (shown and args.preset == "paper"):
+        out = "reproduce-" + "-".join(
+            ([] if shown else [store.version]) + ([] if args.preset == "paper" else [args.preset])
+        )
     if out is not None:
         Path(out).mkdir(parents=True, exist_ok=True)
     failed = []
@@ -638,13 +720,13 @@ def _notebook_parameters(stem: str, wanted: dict) -> dict:
     """The parameters ``mbmf reproduce`` gives notebook ``stem``: ``wanted``, except that a
     study of ours with its own settings in :data:`mbmf.notebook.FIGURES` (one that names its
     number of trials, e.g. ``bias``: the revised preset on 3 design seeds) keeps its own
-    trials and preset, whatever the preset of the paper set."""
+    trials, preset and result set, whatever those of the paper set."""
     from mbmf.notebook import FIGURES
 
     these = dict(wanted)
     study = FIGURES.get(stem, {})
     if "trials" in study:
-        for name in ("trials", "preset"):
+        for name in ("trials", "preset", "version"):
             if name in these and name in study:
                 these[name] = study[name]
     return these

@@ -15,7 +15,11 @@ __all__ = [
     "KEYED_IF_CHANGED",
     "LABEL_PATTERN",
     "METHODS",
+    "NEUTRAL",
     "PRESETS",
+    "PRESETS_BY_VERSION",
+    "RELEASED",
+    "V01_SETTINGS",
     "ConfigError",
     "preset_settings",
 ]
@@ -29,57 +33,106 @@ LABEL_PATTERN = re.compile(r"^(MF|MB|MB\+MF|MBMF|Random)(?: \(([KF])=(\d+)\))?$"
 method, ``"K"`` or ``"F"``, and its value."""
 
 
-KEYED_IF_CHANGED = (
-    "surface_lengthscale_prior",
-    "gp_fit",
-    "model",
-    "gp_refit",
-    "gp_mean",
-    "surface_bounds",
-    "surface_warp",
-    "acquisition",
-    "polish",
-)
-"""Fields added after results were first stored: they enter a trial's store key
-(:func:`mbmf.results.config_key`) only when they differ from their default, so the trials
-stored before a field existed keep their keys (they ran with its default)."""
+KEYED_IF_CHANGED: dict[str, int | str] = {
+    "surface_lengthscale_prior": 1,
+    "gp_fit": "gpy",
+    "model": "gp",
+    "gp_refit": "warm",
+    "gp_mean": "zero",
+    "surface_bounds": "legacy",
+    "surface_warp": "none",
+    "acquisition": "ei",
+    "polish": 0,
+}
+"""Fields added after results were first stored, each with the value every trial had before
+the field existed. A field enters a trial's store key (:func:`mbmf.results.config_key`) only
+when it differs from this value, and a stored document that lacks it is read with this
+value: the trials stored before a field existed keep their keys. These values are frozen:
+they are not the defaults (which changed in version 0.2.0), so no key ever changes."""
 
+V01_SETTINGS: dict[str, int | str] = {
+    "gp_fit": "gpy",
+    "n_particles": 20,
+    "gp_refit": "warm",
+    "surface_bounds": "legacy",
+    "acquisition": "ei",
+    "direct_maxfun": 500,
+    "polish": 0,
+}
+"""The defaults of version 0.1 where they differ from today's (0.2.0 made the ``revised``
+settings the defaults): the settings of the 0.1.0 paper set."""
 
-PRESETS: dict[str, dict[str, int | str]] = {
-    "paper": {},
-    "fast": {"gp_fit": "numpy", "n_particles": 8, "direct_maxfun": 200},
-    "revised": {
-        "gp_fit": "numpy",
-        "n_particles": 8,
-        "gp_refit": "best",
-        "surface_bounds": "standard",
-        "acquisition": "logei",
-        "direct_maxfun": 200,
-        "polish": 600,
+NEUTRAL: dict[str, int | str] = {"n_particles": 20, "direct_maxfun": 500, **KEYED_IF_CHANGED}
+"""What a field a trial does not use is set to (:func:`_normalise_unused`): its version-0.1
+default, frozen like :data:`KEYED_IF_CHANGED`, so that equal trials have equal keys in every
+version (e.g. the particles of a deterministic simulator model; the search settings of
+random search). Fields not named here use their default, which has never changed."""
+
+_REVISED = {
+    "gp_fit": "numpy",
+    "n_particles": 8,
+    "gp_refit": "best",
+    "surface_bounds": "standard",
+    "acquisition": "logei",
+    "direct_maxfun": 200,
+    "polish": 600,
+}
+
+PRESETS_BY_VERSION: dict[str, dict[str, dict[str, int | str]]] = {
+    "0.1.0": {
+        "paper": dict(V01_SETTINGS),
+        "fast": {**V01_SETTINGS, "gp_fit": "numpy", "n_particles": 8, "direct_maxfun": 200},
+        "revised": dict(_REVISED),
+    },
+    "0.2.0": {
+        "paper": {},
+        "fast": {"direct_maxfun": 100, "polish": 200},
+        "revised": {},
+        "legacy": dict(V01_SETTINGS),
     },
 }
-"""Named sets of :class:`Config` settings, applied to every method alike.
+"""The presets as each version of the package defined them (complete settings relative to
+today's :class:`Config` defaults): what the trials stored under that version ran with. A
+result set is a version and a preset; :func:`preset_settings` reads it."""
 
-``"paper"`` is the defaults (the committed paper results). ``"fast"`` fits the dynamics
-GPs in numpy, uses 8 particles for ``J_L`` instead of 20 (their Monte-Carlo error stays
-well below the model's bias, docs/performance.md) and a DIRECT budget of 200 instead of
-500: the whole paper in under an hour on two cores, compared with ``"paper"`` seed by seed
-in ``notebooks/presets.ipynb``. ``"revised"`` is the model-based half made right (chosen on
-the design seeds, docs/method.md): dynamics refits never worse than a fresh fit, response-
-surface bounds for standardised residuals, log expected improvement with a logged fallback
-when it is flat, and DIRECT (200 evaluations) followed by local polishing (600) in every
-policy search."""
+PRESETS: dict[str, dict[str, int | str]] = PRESETS_BY_VERSION["0.2.0"]
+"""Named sets of :class:`Config` settings of this version, applied to every method alike.
+
+``"paper"`` is the defaults: since 0.2.0 the model-based half made right, chosen on the
+design seeds (docs/method.md): dynamics GPs fitted in numpy, 8 particles for ``J_L``,
+dynamics refits never worse than a fresh fit, response-surface bounds for standardised
+residuals, log expected improvement with a logged fallback when it is flat, and DIRECT
+(200 evaluations) followed by local polishing (600) in every policy search. ``"revised"``
+is the same settings under the name the design studies used. ``"fast"`` searches with
+DIRECT 100 + polish 200 (about half the compute of a model-based trial). ``"legacy"`` is
+version 0.1's defaults (:data:`V01_SETTINGS`), whose model-based half could not find the
+optimum even with the true simulator as its model."""
+
+RELEASED = ("0.1.0",)
+"""Versions whose result sets are complete and frozen: their stored trials are read, never
+computed by this version (whose code differs). The notebooks show the newest complete set
+(:data:`mbmf.notebook.FIGURES`)."""
 
 
 class ConfigError(ValueError):
     """A configuration value is invalid; the message names the field."""
 
 
-def preset_settings(name: str) -> dict[str, int | str]:
-    """The settings of preset ``name`` (a copy); :class:`ConfigError` names the known ones."""
-    if name not in PRESETS:
-        raise ConfigError(f"preset must be one of {', '.join(PRESETS)}; got {name!r}")
-    return dict(PRESETS[name])
+def preset_settings(name: str, version: str | None = None) -> dict[str, int | str]:
+    """The settings of preset ``name`` (a copy) as version ``version`` defined it (default:
+    this version; :data:`PRESETS_BY_VERSION`); :class:`ConfigError` names the known ones."""
+    import mbmf
+
+    version = mbmf.__version__ if version is None else version
+    if version not in PRESETS_BY_VERSION:
+        known = ", ".join(PRESETS_BY_VERSION)
+        raise ConfigError(f"version must be one of {known}; got {version!r}")
+    presets = PRESETS_BY_VERSION[version]
+    if name not in presets:
+        raise ConfigError(
+            f"preset must be one of {', '.join(presets)} (version {version}); got {name!r}"
+        )
+    return dict(presets[name])
 
 
 @dataclass(frozen=True)
@@ -107,11 +160,11 @@ class Config:
     n_init: int = 3
     """Initial policies ``theta ~ N(0, I)`` (Algorithm 1, line 1), the same for every method
     of a trial; they are not counted in ``iterations``."""
-    n_particles: int = 20
-    """Monte-Carlo particles of the model-based cost ``J_L``."""
-    direct_maxfun: int = 500
+    n_particles: int = 8
+    """Monte-Carlo particles of the model-based cost ``J_L`` (0.1: 20)."""
+    direct_maxfun: int = 200
     """DIRECT budget (evaluations) of every policy search: the acquisition (MF, MBMF,
-    MB+MF after K) and the model-based cost (MB, MB+MF before K)."""
+    MB+MF after K) and the model-based cost (MB, MB+MF before K); 0.1: 500."""
     gp_max_points: int = 1000
     """Bound on the dynamics GPs' training set (farthest-point subset beyond it, the newest
     quarter always kept)."""
@@ -119,11 +172,12 @@ class Config:
     """Inducing inputs of each sparse (VFE) dynamics GP (at least 2); 0 for exact GPs."""
     gp_restarts: int = 2
     """Random restarts of the first dynamics-model fit (later fits warm-start)."""
-    gp_fit: str = "gpy"
-    """How the sparse dynamics GPs are fitted: ``"gpy"`` (GPy's optimiser, the paper
-    preset) or ``"numpy"`` (the same bound, starts, bounds and L-BFGS-B limits, evaluated in
-    numpy without GPy's parameter framework: 3.3-4.8x faster per fit in the benchmark, 13x
-    over the model fits of the whole paper; results differ by optimiser path;
+    gp_fit: str = "numpy"
+    """How the sparse dynamics GPs are fitted: ``"gpy"`` (GPy's optimiser, the 0.1
+    default) or ``"numpy"`` (the default: the same bound, starts, bounds and L-BFGS-B
+    limits, evaluated in numpy without GPy's parameter framework: 3.3-4.8x faster per fit
+    in the benchmark, 13x over the model fits of the whole paper; results differ by
+    optimiser path;
     :class:`mbmf.models.GPDynamics`, ``fit_backend``)."""
     surface_restarts: int = 2
     """Random restarts of each response-surface fit (besides GPy's default start; the loop
@@ -136,26 +190,27 @@ class Config:
     """Dynamics model ``f_L`` (Remark 2): ``"gp"`` (learned GPs, :class:`mbmf.models.GPDynamics`)
     or the name of a registered model (``mbmf.models.model_names()``, e.g. the simulator
     models of the model-bias study). Part of the store key when not ``"gp"``."""
-    gp_refit: str = "warm"
+    gp_refit: str = "best"
     """How later dynamics fits start: ``"warm"`` (only from the previous hyperparameters, the
     0.1 behaviour) or ``"best"`` (GPy's default start, the previous hyperparameters and fresh
-    random restarts, the best kept: never worse than a fresh fit)."""
+    random restarts, the best kept: never worse than a fresh fit; the default)."""
     gp_mean: str = "zero"
     """Prior mean of the dynamics GPs: ``"zero"`` or ``"linear"`` (a least-squares linear map
     of ``(s, a)`` to the state change; the GPs model what it leaves)."""
-    surface_bounds: str = "legacy"
+    surface_bounds: str = "standard"
     """Hyperparameter bounds of the response surface: ``"legacy"`` (the 0.1 bounds) or
-    ``"standard"`` (bounds for standardised costs on the unit cube, docs/method.md)."""
+    ``"standard"`` (bounds for standardised costs on the unit cube, docs/method.md; the
+    default)."""
     surface_warp: str = "none"
     """Output warping of the response surface: ``"none"`` or ``"log"`` (the surface models
     ``log J``, prior ``log J_L``: costs stay positive)."""
-    acquisition: str = "ei"
+    acquisition: str = "logei"
     """``"ei"`` (expected improvement in plain floating point, the 0.1 behaviour) or
     ``"logei"`` (log expected improvement, stable in the tails; a flat acquisition falls
-    back to the posterior mean's minimiser, logged)."""
-    polish: int = 0
+    back to the posterior mean's minimiser, logged; the default)."""
+    polish: int = 600
     """Evaluations of local polishing after DIRECT in every policy search (the acquisition
-    and MB's ``argmin J_L``); 0: DIRECT alone."""
+    and MB's ``argmin J_L``); 0: DIRECT alone (the 0.1 default)."""
     seed: int = 0
     """Trial seed: fixes the initial policies, the common random numbers and all restarts."""
 
@@ -253,12 +308,13 @@ _SEARCH_FIELDS = ("surface_bounds", "surface_warp", "acquisition", "polish")
 
 
 def _normalise_unused(cfg: Config) -> None:
-    """Set the fields a trial does not use to their defaults, so that equal trials have equal
-    store keys: the GP settings where no GP is learned (a simulator model; MF and random
+    """Set the fields a trial does not use to their neutral values (:data:`NEUTRAL`: the
+    version-0.1 defaults, frozen), so that equal trials have equal store keys in every
+    version: the GP settings where no GP is learned (a simulator model; MF and random
     search), the model where none is used, the search settings of random search. Only
     fields that no stored trial of version 0.1 varied are normalised where that would
     change an existing key (the GP fields of MF stay as given)."""
-    defaults = {f.name: f.default for f in fields(cfg)}
+    defaults = {**{f.name: f.default for f in fields(cfg)}, **NEUTRAL}
     uses_model = cfg.method in ("mb", "mb+mf", "mbmf")
     unused: list[str] = []
     if not uses_model or cfg.model != "gp":

@@ -39,10 +39,12 @@ __all__ = [
     "PAPER",
     "PAPER_TRIALS",
     "OptimalPolicy",
+    "OtherVersionError",
     "PaperSet",
     "SchedulerError",
     "SweepCancelled",
     "SweepError",
+    "check_computable",
     "compute_projection",
     "compute_seconds",
     "connect",
@@ -379,6 +381,8 @@ def run_sweep(
         SweepError: some trials failed (after every other trial has been stored); a trial
             that is not well formed (:func:`mbmf.results.check_trial_dict`) is one of them,
             and is not stored.
+        OtherVersionError: trials are missing from a store of another package version
+            (e.g. the released 0.1.0 set): this version cannot compute them.
     """
     configs = list(configs)
     jobs = _check_jobs(jobs)
@@ -396,6 +400,7 @@ def run_sweep(
     if n_work == 0:
         return [done[store.key(c)] for c in configs]
     work = [c for c, _ in ready] + [c for group in waiting.values() for c in group]
+    check_computable(store, len(work), work[0])
     client = None
     if isinstance(scheduler, str):  # an unreachable scheduler fails before the store is touched
         client = connect(scheduler, connect_timeout)
@@ -583,6 +588,28 @@ class OptimalPolicy:
     version: str
 
 
+class OtherVersionError(ResultStoreError):
+    """Trials (or an optimal policy) are missing from a store of another package version:
+    they were computed by that version's code, which this version does not have."""
+
+
+def check_computable(store: ResultStore, n_missing: int, example: Config | None = None) -> None:
+    """Raise :class:`OtherVersionError` if ``n_missing`` trials would have to be computed into
+    ``store`` and it holds another version's results (a released set is read, never written:
+    computing into it would label this version's numbers with another version)."""
+    import mbmf
+
+    if n_missing == 0 or store.version == mbmf.__version__:
+        return
+    what = "" if example is None else f" (e.g. {example.task} {example.label} seed {example.seed})"
+    raise OtherVersionError(
+        f"{n_missing} trial(s) are not stored under version {store.version}{what}; this is "
+        f"mbmf {mbmf.__version__}, which cannot compute them (that version's code differs). "
+        f"Use the current version's set (notebooks: -p version {mbmf.__version__!r}; it is "
+        f"computed where missing), or install mbmf {store.version}."
+    )
+
+
 def optimal_policy(
     task: str,
     budget: int = OPTIMAL_BUDGET,
@@ -605,6 +632,7 @@ def optimal_policy(
     relpath = f"optimal/{task}-{key[:12]}.json"
     doc = store.read_json(relpath)
     if doc is None or doc.get("key") != key:
+        check_computable(store, 1)
         store.check_writable()
         theta, cost = search(task, budget, seed, verbose=verbose)
         doc = {

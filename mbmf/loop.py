@@ -41,7 +41,14 @@ from mbmf.task import (
 )
 from mbmf.types import Transitions
 
-__all__ = ["IterationRecord", "TrialResult", "dynamics_model", "run_trial", "run_task"]
+__all__ = [
+    "IterationRecord",
+    "TrialResult",
+    "dynamics_model",
+    "first_model_cost",
+    "run_trial",
+    "run_task",
+]
 
 log = logging.getLogger(__name__)
 
@@ -94,6 +101,10 @@ class TrialResult:
 
     config: Config
     records: list[IterationRecord] = field(default_factory=list)
+    numerics: dict[str, str] | None = field(default=None, compare=False)
+    """The fingerprint of the numerics that computed it (:func:`mbmf.numerics.fingerprint`;
+    ``None``: not known, e.g. a trial stored before 0.2.0). Not compared: equal trials from
+    other machines are equal."""
 
     @property
     def best_costs(self) -> np.ndarray:
@@ -161,11 +172,46 @@ def run_trial(
     Returns:
         The :class:`TrialResult` with one record per execution.
     """
+    from mbmf.numerics import fingerprint
+
     args = (config, task, rng, prefix, model_factory, progress, batched)
     if blas_threads is None:
-        return _run_trial(*args)
-    with threadpool_limits(limits=blas_threads, user_api="blas"):
-        return _run_trial(*args)
+        result = _run_trial(*args)
+    else:
+        with threadpool_limits(limits=blas_threads, user_api="blas"):
+            result = _run_trial(*args)
+    result.numerics = fingerprint()
+    return result
+
+
+def first_model_cost(config: Config, thetas: np.ndarray, *, task: Task | None = None) -> np.ndarray:
+    """``J_L`` of the first dynamics model of the trial ``config`` at ``thetas``: the model
+    fitted on the trial's initial rollouts and ``J_L`` with its common random numbers, as
+    the loop builds them (Algorithm 1, lines 1-5), without the rest of the trial. Used to
+    check a re-run on other numerics up to its first decision (:mod:`mbmf.numerics`).
+
+    Args:
+        config: a model-based configuration (``config.uses_model``).
+        thetas: ``(B, d)`` policy parameters.
+
+    Returns:
+        ``(B,)`` model-based costs.
+    """
+    if not config.uses_model:
+        raise ValueError(f"{config.label} uses no dynamics model")
+    from mbmf.models import make_model
+
+    task = task if task is not None else make_task(config.task)
+    streams = _Streams(config.seed)
+    with threadpool_limits(limits=1, user_api="blas"):
+        D1 = [
+            rollout(task, theta, seed=config.seed).transitions()
+            for theta in task.sample_theta(streams(_INIT), config.n_init)
+        ]
+        noise = draw_common_noise(streams(_NOISE), task.horizon, config.n_particles, task.state_dim)
+        model = make_model(config)
+        model.fit(Transitions.concatenate(D1), streams(_MODEL, 0))
+        return np.asarray(ModelCost(task, model, noise)(np.atleast_2d(thetas)), float)
 
 
 def dynamics_model(cfg: Config, cls: type[GPDynamics] = GPDynamics) -> GPDynamics:

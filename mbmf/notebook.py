@@ -21,20 +21,30 @@ from collections.abc import Sequence
 
 import pandas as pd
 
-from mbmf.config import LABEL_PATTERN, PRESETS, Config, ConfigError, preset_settings
+from mbmf.config import (
+    LABEL_PATTERN,
+    PRESETS,
+    PRESETS_BY_VERSION,
+    Config,
+    ConfigError,
+    preset_settings,
+)
 from mbmf.experiments import PAPER, run_sweep, summary_table
 from mbmf.results import ResultStore, results_frame
 
 __all__ = [
     "FIGURES",
     "ParameterError",
+    "SHOWN_VERSION",
     "check",
     "config_of",
     "configs_of",
     "describe",
     "figure_name",
     "final_costs",
+    "result_store",
     "results",
+    "shown_set",
     "unknown_injected",
 ]
 
@@ -125,7 +135,8 @@ def check(**params) -> dict:
     that the notebook's parameters cell does not define (:func:`unknown_injected`).
 
     Known names: ``task`` (one of the paper's tasks), ``preset`` and ``compare`` (names of
-    :data:`mbmf.config.PRESETS`), ``jobs`` (a positive integer or -1),
+    :data:`mbmf.config.PRESETS`), ``version`` (a result set's package version, a key of
+    :data:`mbmf.config.PRESETS_BY_VERSION`), ``jobs`` (a positive integer or -1),
     the integers of ``_INTEGERS`` (``trials``, ``iterations``, ``seed``, ``F``, ``K``,
     ``n_frames``, ``budget``, ...) and the lists ``Fs``, ``Ks`` and ``seeds`` of them;
     ``models``, a list of registered dynamics-model names (``mbmf.models.model_names()``).
@@ -143,7 +154,14 @@ def check(**params) -> dict:
         )
     out: dict = {}
     for name, value in params.items():
-        if name in ("preset", "compare"):
+        if name == "version":
+            if not isinstance(value, str) or value not in PRESETS_BY_VERSION:
+                raise ParameterError(
+                    "parameter version (the package version of the result set shown) must be "
+                    f"one of {', '.join(map(repr, PRESETS_BY_VERSION))}; got {value!r}"
+                )
+            out[name] = value
+        elif name in ("preset", "compare"):
             if not isinstance(value, str) or value not in PRESETS:
                 raise ParameterError(
                     f"parameter {name} must be one of {', '.join(map(repr, PRESETS))}; "
@@ -240,24 +258,52 @@ def results(
     store: ResultStore | None = None,
     progress: bool = True,
     preset: str = "paper",
+    version: str | None = None,
     **settings,
 ) -> pd.DataFrame:
     """The stored results of ``labels`` (``trials`` seeds from ``seed``), computing and storing
     the missing trials first (:func:`mbmf.experiments.run_sweep`, with a progress bar).
 
-    The trials have the settings of ``preset`` (:data:`mbmf.config.PRESETS`), then
-    ``settings`` (other :class:`~mbmf.config.Config` fields) on top.
+    The trials are those of the result set ``version`` (default: this package's version)
+    at ``preset`` (the settings that version gave it, :func:`mbmf.config.preset_settings`),
+    with ``settings`` (other :class:`~mbmf.config.Config` fields) on top. Only the current
+    version's trials are computed; those of another version (a released set, e.g. 0.1.0)
+    are read, and a missing one raises :class:`mbmf.experiments.OtherVersionError`.
 
     Returns:
         A frame of :func:`mbmf.results.results_frame`: one row per trial and execution.
     """
-    store = ResultStore() if store is None else store
+    store = result_store(version, store)
     try:
-        settings = {**preset_settings(preset), **settings}
+        settings = {**preset_settings(preset, store.version), **settings}
     except ConfigError as err:
         raise ParameterError(str(err)) from err
     configs = configs_of(task, labels, trials=trials, seed=seed, iterations=iterations, **settings)
     return results_frame(run_sweep(configs, store, jobs=jobs, progress=progress))
+
+
+def result_store(version: str | None = None, store: ResultStore | None = None) -> ResultStore:
+    """The store of result set ``version`` (default: this package's version) in the folder of
+    ``store`` (default: :func:`mbmf.paths.results_dir`)."""
+    import mbmf
+
+    version = mbmf.__version__ if version is None else version
+    if store is None:
+        return ResultStore(version=version)
+    return store if store.version == version else ResultStore(store.root, version=version)
+
+
+def shown_set(version: str, preset: str = "paper") -> str:
+    """One line naming the result set a notebook shows, e.g. ``"result set: mbmf 0.1.0,
+    paper preset (the newest complete paper set; this is mbmf 0.2.0)"``."""
+    import mbmf
+
+    if version == mbmf.__version__:
+        return f"result set: mbmf {version}, {preset} preset (this version)"
+    return (
+        f"result set: mbmf {version}, {preset} preset (stored, read only; "
+        f"this is mbmf {mbmf.__version__}: `mbmf status` shows its paper set's progress)"
+    )
 
 
 def describe(frame: pd.DataFrame) -> str:
@@ -283,36 +329,38 @@ def final_costs(frame: pd.DataFrame) -> pd.DataFrame:
     return table.round(2)
 
 
+SHOWN_VERSION = "0.1.0"
+"""The result set the committed notebooks show: the newest complete paper set. Version 0.2.0's
+paper set is computed in blocks of seeds and committed as it goes (``mbmf status`` shows its
+progress); once all 30 trials of every configuration are stored this becomes ``"0.2.0"`` and
+the notebooks are re-executed on it. Until then no notebook computes a paper trial."""
+
+_V = {"version": SHOWN_VERSION, "preset": "paper"}
+
 FIGURES: dict[str, dict] = {
-    "fig1": {"preset": "paper", "task": "point-mass", "iterations": 25, "F": 10, "K": 5, "seed": 0},
-    "fig2": {"preset": "paper", "iterations": 25, "F": 10, "seed": 0, "budget": 6000},
-    "fig3": {"preset": "paper", "task": "arm-push", "iterations": 20, "F": 1, "K": 15, "seed": 0},
-    "fig4": {"preset": "paper", "iterations": 20, "F": 1, "trial": 0, "n_frames": 6},
-    "fig5": {
-        "preset": "paper",
-        "task": "point-mass",
-        "iterations": 25,
-        "Ks": (5, 10, 15, 20),
-        "seed": 0,
+    "fig1": {**_V, "task": "point-mass", "iterations": 25, "F": 10, "K": 5, "seed": 0},
+    "fig2": {**_V, "iterations": 25, "F": 10, "seed": 0, "budget": 6000},
+    "fig3": {**_V, "task": "arm-push", "iterations": 20, "F": 1, "K": 15, "seed": 0},
+    "fig4": {**_V, "iterations": 20, "F": 1, "trial": 0, "n_frames": 6},
+    "fig5": {**_V, "task": "point-mass", "iterations": 25, "Ks": (5, 10, 15, 20), "seed": 0},
+    "fig6": {**_V, "task": "point-mass", "iterations": 25, "Fs": (1, 5, 10), "seed": 0},
+    "fig7": {**_V, "task": "arm-push", "iterations": 20, "Ks": (5, 10, 15), "seed": 0},
+    "fig8": {**_V, "task": "arm-push", "iterations": 20, "Fs": (1, 5, 10), "seed": 0},
+    "table1": {**_V, "task": "point-mass", "iterations": 25, "seed": 0},
+    "table2": {**_V, "task": "arm-push", "iterations": 20, "seed": 0},
+    "presets": {"version": SHOWN_VERSION, "compare": "fast", "seed": 0},
+    "bias": {
+        "version": "0.1.0",
+        "preset": "revised",
+        "tasks": ("point-mass", "arm-push"),
+        "seed": 100,
+        "trials": 3,
     },
-    "fig6": {
-        "preset": "paper",
-        "task": "point-mass",
-        "iterations": 25,
-        "Fs": (1, 5, 10),
-        "seed": 0,
-    },
-    "fig7": {"preset": "paper", "task": "arm-push", "iterations": 20, "Ks": (5, 10, 15), "seed": 0},
-    "fig8": {"preset": "paper", "task": "arm-push", "iterations": 20, "Fs": (1, 5, 10), "seed": 0},
-    "table1": {"preset": "paper", "task": "point-mass", "iterations": 25, "seed": 0},
-    "table2": {"preset": "paper", "task": "arm-push", "iterations": 20, "seed": 0},
-    "presets": {"compare": "fast", "seed": 0},
-    "bias": {"preset": "revised", "tasks": ("point-mass", "arm-push"), "seed": 100, "trials": 3},
 }
-"""The paper's settings of each figure. The number of trials is the paper's 30
-(:data:`mbmf.experiments.PAPER_TRIALS`) unless named: a study of ours that is not the
-paper's, such as ``bias`` on the design seeds, names its own, which ``mbmf reproduce`` uses
-instead."""
+"""The paper's settings of each figure, and the result set (``version``) it shows. The
+number of trials is the paper's 30 (:data:`mbmf.experiments.PAPER_TRIALS`) unless named: a
+study of ours that is not the paper's, such as ``bias`` on the design seeds, names its own,
+which ``mbmf reproduce`` uses instead."""
 
 
 def figure_name(figure: str, params: dict) -> str:

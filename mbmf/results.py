@@ -44,8 +44,6 @@ import pandas as pd
 from mbmf.config import KEYED_IF_CHANGED, Config
 from mbmf.loop import IterationRecord, TrialResult
 
-_DEFAULTS = {f.name: f.default for f in fields(Config)}
-
 __all__ = [
     "TIMING_FIELDS",
     "check_trial_dict",
@@ -113,12 +111,13 @@ def config_key(config: Config, version: str | None = None) -> str:
     """The store key of a trial: sha256 (hex) of its full configuration and the version.
 
     The fields of :data:`mbmf.config.KEYED_IF_CHANGED` count only when they differ from
-    their default (the trials stored before they existed ran with the default).
+    the value every trial had before they existed (frozen, not the current defaults), so a
+    stored trial's key never changes.
     """
     version = _version() if version is None else version
     settings = config.to_dict()
-    for name in KEYED_IF_CHANGED:
-        if settings[name] == _DEFAULTS[name]:
+    for name, before in KEYED_IF_CHANGED.items():
+        if settings[name] == before:
             del settings[name]
     text = canonical_json({"config": settings, "version": version})
     return hashlib.sha256(text.encode()).hexdigest()
@@ -150,7 +149,7 @@ def trial_to_dict(result: TrialResult, version: str | None = None) -> dict:
         if f.name == "theta":
             values = [[float(x) for x in v] for v in values]
         columns[f.name] = [_plain(v) for v in values]
-    return {
+    doc = {
         "format": FORMAT,
         "version": version,
         "key": config_key(result.config, version),
@@ -158,6 +157,9 @@ def trial_to_dict(result: TrialResult, version: str | None = None) -> dict:
         "n_records": len(result.records),
         "records": columns,
     }
+    if result.numerics is not None:  # the machine's fingerprint (mbmf.numerics)
+        doc["numerics"] = dict(result.numerics)
+    return doc
 
 
 def trial_from_dict(doc: dict) -> TrialResult:
@@ -174,7 +176,7 @@ def trial_from_dict(doc: dict) -> TrialResult:
             f.name: _typed(f, columns[f.name][i]) for f in _RECORD_FIELDS if f.name in columns
         }
         records.append(IterationRecord(**kwargs))
-    return TrialResult(config=config, records=records)
+    return TrialResult(config=config, records=records, numerics=doc.get("numerics"))
 
 
 PHASES = ("init", "mb", "bo", "mbmf", "random")
@@ -211,11 +213,18 @@ def check_trial_dict(doc: Any) -> tuple[Config, dict, int]:
     for name in ("version", "key"):
         if not isinstance(doc[name], str):
             raise TrialFormatError(f"{name} must be a string, got {_show(doc[name])}")
+    numerics = doc.get("numerics")
+    if numerics is not None and not (
+        isinstance(numerics, dict) and all(isinstance(v, str) for v in numerics.values())
+    ):
+        raise TrialFormatError(f"numerics must be an object of strings, got {_show(numerics)}")
     settings = doc["config"]
     if not isinstance(settings, dict):
         raise TrialFormatError(f"config must be an object, got {_kind(settings)}")
     try:
-        config = Config(**settings)
+        # A field added since the trial was stored had its pre-existence value then.
+        absent = {k: v for k, v in KEYED_IF_CHANGED.items() if k not in settings}
+        config = Config(**absent, **settings)
     except (TypeError, ValueError) as err:  # ConfigError is a ValueError
         raise TrialFormatError(f"config: {err}") from None
     n = doc["n_records"]

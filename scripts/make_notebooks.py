@@ -31,6 +31,9 @@ TRIALS_NOTE = (
     "the paper used 30. Trials that are not stored are computed (with a progress bar) and "
     "stored, so any setting works: `papermill {nb} out.ipynb {example}`."
 )
+SHOWN = 'print(notebook.shown_set(p["version"], p["preset"]))\n'
+"""The first line of every notebook's description of its results: which result set it shows
+(``version``, the package version the trials were computed by, and the preset)."""
 COMPUTED_NOTE = (
     "Trials that are not stored are computed (with a progress bar) and stored, so any setting "
     "works: `papermill {nb} out.ipynb {example}`."
@@ -61,13 +64,14 @@ def _load(source: str) -> nbformat.NotebookNode:
 def _results_call(task: str, trials: str, seed: str = 'p["seed"]') -> str:
     return (
         f"frame = notebook.results(\n    {task}, labels, trials={trials}, "
-        f'iterations=p["iterations"], seed={seed},\n    preset=p["preset"], jobs=p["jobs"],\n)'
+        f'iterations=p["iterations"], seed={seed},\n    preset=p["preset"], version=p["version"], '
+        'jobs=p["jobs"],\n)'
     )
 
 
 def curves(fig: str, title: str, about: str, labels: str, band: bool, trials: str, *extra) -> list:
     params = {**_paper(fig, "task"), "trials": trials}
-    params.update(_paper(fig, "iterations", "seed", *extra, "preset"))
+    params.update(_paper(fig, "iterations", "seed", *extra, "preset", "version"))
     params["jobs"] = "1"
     check_args = ", ".join(f"{k}={k}" for k in params)
     band_arg = "" if band else ", band=False"
@@ -76,7 +80,7 @@ def curves(fig: str, title: str, about: str, labels: str, band: bool, trials: st
         _parameters(params),
         new_code_cell(f"{IMPORTS}\n\np = notebook.check(\n    {check_args}\n)\nlabels = {labels}"),
         _load(_results_call('p["task"]', 'p["trials"]')),
-        new_code_cell("print(notebook.describe(frame))"),
+        new_code_cell(SHOWN + "print(notebook.describe(frame))"),
         new_code_cell(
             "title = f\"{p['task']}, {p['trials']} trials per configuration\"\n"
             f"fig = plots.learning_curves(frame, labels, title=title{band_arg})\n"
@@ -168,22 +172,23 @@ def notebooks(trials: int) -> dict[str, list]:
         _parameters(
             {
                 "panels": "4",
-                **_paper("fig2", "iterations", "seed", "F", "budget", "preset"),
+                **_paper("fig2", "iterations", "seed", "F", "budget", "preset", "version"),
                 "jobs": "1",
             }
         ),
         new_code_cell(
             f"{IMPORTS}\nfrom mbmf.experiments import optimal_policy\n\n"
             "p = notebook.check(\n    panels=panels, iterations=iterations, seed=seed, F=F, "
-            "budget=budget,\n    preset=preset, jobs=jobs,\n)\n"
+            "budget=budget,\n    preset=preset, version=version, jobs=jobs,\n)\n"
             'labels = ["MB", "MF", f"MBMF (F={p[\'F\']})"]'
         ),
         _load(
             _results_call('"point-mass"', 'p["panels"]')
-            + '\noptimal = optimal_policy("point-mass", budget=p["budget"], verbose=True)'
+            + '\noptimal = optimal_policy(\n    "point-mass", budget=p["budget"], '
+            'store=notebook.result_store(p["version"]), verbose=True,\n)'
         ),
         new_code_cell(
-            "print(notebook.describe(frame))\n"
+            SHOWN + "print(notebook.describe(frame))\n"
             "print(f\"optimal policy ({p['budget']} rollouts on the true system): "
             'J = {optimal.cost:.2f}")'
         ),
@@ -210,17 +215,20 @@ def notebooks(trials: int) -> dict[str, list]:
             + COMPUTED_NOTE.format(nb="notebooks/fig4.ipynb", example="-p trial 3")
         ),
         _parameters(
-            {**_paper("fig4", "trial", "iterations", "F", "n_frames", "preset"), "jobs": "1"}
+            {
+                **_paper("fig4", "trial", "iterations", "F", "n_frames", "preset", "version"),
+                "jobs": "1",
+            }
         ),
         new_code_cell(
             f"{IMPORTS}\n\n"
             "p = notebook.check(\n    trial=trial, iterations=iterations, F=F, n_frames=n_frames, "
-            "preset=preset, jobs=jobs\n)\n"
+            "preset=preset,\n    version=version, jobs=jobs,\n)\n"
             'labels = [f"MBMF (F={p[\'F\']})", "MB"]'
         ),
         _load(_results_call('"arm-push"', "1", seed='p["trial"]')),
         new_code_cell(
-            "print(notebook.describe(frame))\n"
+            SHOWN + "print(notebook.describe(frame))\n"
             'policies = plots.best_policies(frame, labels, [p["trial"]])\n'
             "for label in labels:\n"
             '    best = frame[frame["label"] == label]["cost"].min()\n'
@@ -251,7 +259,7 @@ def notebooks(trials: int) -> dict[str, list]:
                 {
                     **_paper(f"table{number}", "task"),
                     "trials": t,
-                    **_paper(f"table{number}", "iterations", "seed", "preset"),
+                    **_paper(f"table{number}", "iterations", "seed", "preset", "version"),
                     "jobs": "1",
                 }
             ),
@@ -260,7 +268,7 @@ def notebooks(trials: int) -> dict[str, list]:
                 "from mbmf.experiments import (\n"
                 "    PAPER,\n    PAPER_TRIALS,\n    model_bias,\n    paired_differences,\n)\n\n"
                 "p = notebook.check(\n    task=task, trials=trials, iterations=iterations, "
-                "seed=seed, preset=preset, jobs=jobs\n)\n"
+                "seed=seed, preset=preset,\n    version=version, jobs=jobs,\n)\n"
                 'spec = PAPER[p["task"]]\n'
                 'labels = ["MF", "MB"]\n'
                 'labels += [f"MB+MF (K={k})" for k in spec.K if k < p["iterations"]]\n'
@@ -268,7 +276,7 @@ def notebooks(trials: int) -> dict[str, list]:
                 'labels += ["Random"]  # random search: the reference row'
             ),
             _load(_results_call('p["task"]', 'p["trials"]')),
-            new_code_cell("print(notebook.describe(frame))"),
+            new_code_cell(SHOWN + "print(notebook.describe(frame))"),
             new_code_cell('plots.results_table(frame, p["task"])[["label", "ours", "n", "paper"]]'),
             new_markdown_cell(
                 "Every trial's final best cost (dots) and the mean +- standard deviation (bars):"
@@ -332,19 +340,21 @@ def notebooks(trials: int) -> dict[str, list]:
             "beyond the seed-to-seed spread.\n\n"
             + COMPUTED_NOTE.format(nb="notebooks/presets.ipynb", example="-p trials 5")
         ),
-        _parameters({"trials": t, **_paper("presets", "seed", "compare"), "jobs": "1"}),
+        _parameters({"trials": t, **_paper("presets", "seed", "compare", "version"), "jobs": "1"}),
         new_code_cell(
             f"{IMPORTS}\n"
             "import pandas as pd\n\n"
-            "from mbmf.config import PRESETS\n"
+            "from mbmf.config import preset_settings\n"
             "from mbmf.experiments import PAPER, setting_differences\n\n"
-            "p = notebook.check(trials=trials, seed=seed, compare=compare, jobs=jobs)\n"
+            "p = notebook.check(\n    trials=trials, seed=seed, compare=compare, version=version, "
+            "jobs=jobs\n)\n"
             "labels = {\n"
             '    task: ["MF", "MB", *[f"MB+MF (K={k})" for k in spec.K], '
             '*[f"MBMF (F={f})" for f in spec.F]]\n'
             "    for task, spec in PAPER.items()\n"
             "}\n"
-            "print(f\"{p['compare']} preset: {PRESETS[p['compare']]}\")"
+            'print(notebook.shown_set(p["version"], f"paper and {p[\'compare\']}"))\n'
+            "print(f\"{p['compare']} preset: {preset_settings(p['compare'], p['version'])}\")"
         ),
         _load(
             "frames = {\n"
@@ -353,7 +363,8 @@ def notebooks(trials: int) -> dict[str, list]:
             "            notebook.results(\n"
             '                task, labels[task], trials=p["trials"], '
             "iterations=PAPER[task].iterations,\n"
-            '                seed=p["seed"], preset=name, jobs=p["jobs"],\n'
+            '                seed=p["seed"], preset=name, version=p["version"], '
+            'jobs=p["jobs"],\n'
             "            )\n"
             "            for task in PAPER\n"
             "        ],\n"
@@ -420,6 +431,7 @@ def notebooks(trials: int) -> dict[str, list]:
                 "trials": t_bias,
                 "seed": repr(FIGURES["bias"]["seed"]),
                 "preset": repr(FIGURES["bias"]["preset"]),
+                "version": repr(FIGURES["bias"]["version"]),
                 "jobs": "1",
             }
         ),
@@ -429,7 +441,7 @@ def notebooks(trials: int) -> dict[str, list]:
             "from mbmf import bias\n\n"
             "p = bias.check(\n"
             "    tasks=tasks, models=models, F=F, trials=trials, seed=seed, preset=preset, "
-            "jobs=jobs\n)"
+            "version=version,\n    jobs=jobs,\n)"
         ),
         _load(
             "frame = pd.concat(\n"
@@ -437,7 +449,8 @@ def notebooks(trials: int) -> dict[str, list]:
             ")"
         ),
         new_code_cell(
-            'for task in p["tasks"]:\n    print(notebook.describe(frame[frame["task"] == task]))'
+            SHOWN
+            + 'for task in p["tasks"]:\n    print(notebook.describe(frame[frame["task"] == task]))'
         ),
         new_markdown_cell(
             "Final best cost per method and model (mean and standard error), the model's "
@@ -468,7 +481,14 @@ def notebooks(trials: int) -> dict[str, list]:
     return nbs
 
 
-EXAMPLE_DEFAULTS = {"trials": 5, "iterations": 20, "seed": 0, "F": 5, "preset": "fast"}
+EXAMPLE_DEFAULTS = {
+    "trials": 5,
+    "iterations": 20,
+    "seed": 0,
+    "F": 5,
+    "preset": "fast",
+    "version": "0.1.0",
+}
 """The settings of the committed example run (``examples/reacher.ipynb``)."""
 
 
@@ -530,9 +550,9 @@ def examples() -> dict[str, list]:
                 'store = ResultStore(ROOT / "examples" / "results")\n'
                 "frame = notebook.results(\n"
                 '    task.name, labels, trials=p["trials"], iterations=p["iterations"], '
-                'seed=p["seed"],\n    preset=p["preset"], store=store,\n)'
+                'seed=p["seed"],\n    preset=p["preset"], version=p["version"], store=store,\n)'
             ),
-            new_code_cell("print(notebook.describe(frame))"),
+            new_code_cell(SHOWN + "print(notebook.describe(frame))"),
             new_code_cell(
                 "title = f\"Reacher-v5, {p['trials']} trials, {p['preset']} preset\"\n"
                 "fig = plots.learning_curves(frame, labels, title=title)\n"

@@ -1,7 +1,12 @@
-"""Run the paper's trials seed by seed: every configuration of seed 0, then of seed 1, ...
+"""Run the paper's trials seed by seed: every configuration of seed 0 (Tables 1-2 and random
+search, their reference row), then of seed 1, ...
 
+    python scripts/sweep_by_seed.py --seeds 2 4 --jobs 2      # a block: seeds 2 and 3
     python scripts/sweep_by_seed.py --task point-mass --seeds 0 30 --jobs 2
     python scripts/sweep_by_seed.py --preset fast --seeds 0 30 --jobs 2   # mbmf.config.PRESETS
+
+This is how this version's paper set is computed while the notebooks show the released one
+(README, "Result sets"): run a block of seeds that finishes, commit ``results/``, go on.
 
 Each finished trial is stored at once (``mbmf.results.ResultStore``), so the sweep can be
 stopped at any time and resumed; going seed by seed keeps the partial results balanced
@@ -15,7 +20,7 @@ import argparse
 import time
 
 from mbmf.config import preset_settings
-from mbmf.experiments import paper_configs, run_sweep
+from mbmf.experiments import paper_configs, reference_configs, run_sweep
 from mbmf.results import ResultStore
 
 
@@ -34,6 +39,7 @@ def main() -> None:
     for seed in range(*a.seeds):
         for task in tasks:
             configs = paper_configs(task, trials=1, seed_start=seed, **settings)
+            configs += reference_configs(task, trials=1, seed_start=seed, **settings)
             run_sweep(configs, store, jobs=a.jobs, progress=False)
             wall = time.perf_counter() - t0
             print(

@@ -11,6 +11,7 @@ import time
 import nbformat
 import pytest
 
+import mbmf
 import mbmf.experiments as experiments
 from mbmf.cli import main
 from mbmf.config import Config
@@ -83,7 +84,7 @@ def free_port() -> int:
         (["--method", "pilco"], "method must be one of"),
         (["--particles", "0"], "n_particles must be at least 1"),
         (["--jobs", "0"], "--jobs must be"),
-        (["--preset", "turbo"], "preset must be one of paper, fast, revised; got 'turbo'"),
+        (["--preset", "turbo"], "preset must be one of paper, fast, revised, legacy (version"),
         (["--gp-fit", "torch"], "gp_fit must be 'gpy' or 'numpy'; got 'torch'"),
         # An explicit option the method does not use, or out of range.
         (["--method", "mf", "--F", "3"], "--F is the refit period of MBMF; --method mf does not"),
@@ -177,7 +178,7 @@ def test_run_with_a_preset_takes_explicit_options_over_it(tmp_path, capsys):
     assert main(["status", "--preset", "fast", "--results", str(results)]) == 0
     out = capsys.readouterr().out
     assert "paper set at the fast preset, point-mass (25 iterations):" in out
-    assert "gp_fit=numpy" in out  # the tiny trial is not of the fast paper set
+    assert "direct_maxfun=40" in out  # the tiny trial is not of the fast paper set
     # A trial of the fast paper set is counted there, not listed among the others.
     from mbmf.config import PRESETS
     from mbmf.experiments import paper_configs
@@ -202,9 +203,9 @@ def test_status_counts_paper_trials(tmp_path, capsys, monkeypatch):
     assert re.search(r"^ +MF +1/30 +missing 29 +[0-9.]+ core-s per trial$", out, re.M)
     assert re.search(r"^ +MB +0/30 +missing 30$", out, re.M)
     assert re.search(
-        r"^compute of the 509 missing trials: about [0-9.]+ core-minutes \([0-9.]+ min on \d+ "
+        r"^compute of the 569 missing trials: about [0-9.]+ core-minutes \([0-9.]+ min on \d+ "
         r"cores\) for 29 trial\(s\), from the stored trials of the same configurations; the "
-        r"other 480 trial\(s\) are of configurations with none stored: their compute is "
+        r"other 540 trial\(s\) are of configurations with none stored: their compute is "
         r"unknown and not included$",
         out,
         re.M,
@@ -223,7 +224,10 @@ def test_status_counts_paper_trials(tmp_path, capsys, monkeypatch):
 
 
 def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypatch):
-    # A miniature paper set, so that the whole command runs in seconds.
+    # Once this version's set is the one the notebooks show (mbmf.notebook.SHOWN_VERSION),
+    # reproduce computes what is missing of it. A miniature paper set, so that the whole
+    # command runs in seconds.
+    monkeypatch.setattr("mbmf.notebook.SHOWN_VERSION", mbmf.__version__)
     tiny = dict(n_init=2, n_particles=4, direct_maxfun=40, gp_max_points=50, gp_restarts=0)
     real_configs, real_optimal = experiments.paper_configs, experiments.optimal_policy
     real_reference = experiments.reference_configs
@@ -254,7 +258,8 @@ def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypat
     args = ["reproduce", "--results", str(results), "--no-progress"]
     assert main(args) == 0
     out = capsys.readouterr().out
-    assert "paper set: 0/4 trials stored" in out and "no notebooks" in out
+    assert f"paper set of mbmf {mbmf.__version__}: 0/4 trials stored" in out
+    assert "no notebooks" in out
     stored = ResultStore(results).configs()
     assert len(stored) == 5  # the paper set and random search, the reference
     assert sorted(c.method for c in stored) == ["mb", "mb+mf", "mbmf", "mf", "random"]
@@ -279,7 +284,7 @@ def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypat
     nbformat.write(nb, notebooks / "demo.ipynb")
     assert main(args) == 0
     out = capsys.readouterr().out
-    assert "paper set: 4/4 trials stored" in out
+    assert f"paper set of mbmf {mbmf.__version__}: 4/4 trials stored" in out
     assert "demo.ipynb trials=30\n" in out  # jobs is not declared by it
     assert (notebooks / "ran.txt").read_text() == "ok"
     executed = nbformat.read(notebooks / "demo.ipynb", as_version=4)
@@ -315,11 +320,14 @@ def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypat
     out_dir = tmp_path / "out"
     assert main([*args, "--preset", "fast", "--out", str(out_dir)]) == 0
     out = capsys.readouterr().out
-    assert "paper set (fast preset): 0/4 trials stored" in out
+    assert f"paper set (fast preset) of mbmf {mbmf.__version__}: 0/4 trials stored" in out
     assert "not run at the fast preset (no preset parameter): other.ipynb" in out
     assert sorted(p.name for p in out_dir.iterdir()) == ["demo.ipynb"]
     (notebooks / "other.ipynb").unlink()
-    assert {c.gp_fit for c in ResultStore(results).configs()} == {"gpy", "numpy"}
+    assert {c.polish for c in ResultStore(results).configs() if c.method != "random"} == {
+        600,
+        200,
+    }
     executed = nbformat.read(out_dir / "demo.ipynb", as_version=4)
     assert executed.cells[0].source == "trials = 30\npreset = 'fast'"
     assert executed.cells[1].outputs[0]["text"].strip() == "42 30 fast"
@@ -334,6 +342,38 @@ def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypat
     assert "broken.ipynb failed" in err and "1 notebook(s) failed" in err
     # ... and the failed notebook is left as it was (not half-executed).
     assert nbformat.read(notebooks / "broken.ipynb", as_version=4) == nb
+
+
+def test_reproduce_reads_the_released_set_and_never_computes_it(tmp_path, capsys):
+    """The notebooks show the released 0.1.0 set: ``reproduce`` reads it; where a trial of it
+    is missing (an empty folder here) it stops before computing anything, with exit 2 and
+    how to reproduce this version's set instead."""
+    results = tmp_path / "results"
+    args = ["reproduce", "--results", str(results), "--no-progress", "--no-notebooks"]
+    assert main(args) == 2
+    captured = capsys.readouterr()
+    assert "paper set of mbmf 0.1.0: 0/510 trials stored" in captured.out
+    assert "trial(s) are not stored under version 0.1.0" in captured.err
+    assert f"this is mbmf {mbmf.__version__}, which cannot compute them" in captured.err
+    assert not list(results.rglob("*.json.gz"))
+    assert main([*args, "--version", "9.9"]) == 2
+    assert "--version must be one of 0.1.0, 0.2.0; got '9.9'" in capsys.readouterr().err
+
+
+def test_status_of_another_version_and_of_this_one(tmp_path, capsys):
+    """``status`` shows this version's paper set and says which set the notebooks show;
+    ``--version`` shows another's, read only, with what is missing of it."""
+    results = tmp_path / "results"
+    assert main(["status", "--results", str(results)]) == 0
+    out = capsys.readouterr().out
+    assert f"(result set of mbmf {mbmf.__version__}, this version)" in out
+    assert "the committed notebooks show the mbmf 0.1.0 paper set" in out
+    assert "seeds complete on both tasks (every configuration): none" in out
+    assert main(["status", "--results", str(results), "--version", "0.1.0"]) == 0
+    out = capsys.readouterr().out
+    assert f"(result set of mbmf 0.1.0, read only; this is mbmf {mbmf.__version__})" in out
+    assert "the committed notebooks show this result set" in out
+    assert "570 trials are missing from this released set" in out
 
 
 def test_python_dash_m(tmp_path):
@@ -506,7 +546,7 @@ def test_status_of_an_empty_or_missing_store_says_the_compute_is_unknown(
     whether the folder is named by --results or by MBMF_RESULTS (nested)."""
     missing = tmp_path / "a" / "b" / "results"
     expected = (
-        "compute of the 510 missing trials: unknown (no trial of their configurations is "
+        "compute of the 570 missing trials: unknown (no trial of their configurations is "
         "stored to estimate it from)"
     )
     assert main(["status", "--results", str(missing)]) == 0
@@ -679,8 +719,13 @@ def test_reproduce_keeps_a_study_notebooks_own_preset_and_trials():
     # (preset "paper", 30 trials) must not re-run it at the paper's settings.
     from mbmf.cli import _notebook_parameters
 
-    wanted = {"trials": 30, "jobs": 2, "preset": "paper"}
-    assert _notebook_parameters("bias", wanted) == {"trials": 3, "jobs": 2, "preset": "revised"}
+    wanted = {"trials": 30, "jobs": 2, "preset": "paper", "version": mbmf.__version__}
+    assert _notebook_parameters("bias", wanted) == {
+        "trials": 3,
+        "jobs": 2,
+        "preset": "revised",
+        "version": "0.1.0",
+    }
     assert _notebook_parameters("fig1", wanted) == wanted
     assert _notebook_parameters("bias", {"jobs": 2}) == {"jobs": 2}  # --no-sweep: its own
 

@@ -107,12 +107,12 @@ def test_paper_configs():
     ]
     assert {c.iterations for c in pm} == {25} and {c.iterations for c in arm} == {20}
     assert [c.seed for c in pm[:30]] == list(range(30))
-    default = Config().to_dict()
     own = {"task", "method", "F", "K", "seed", "iterations"}
-    for c in pm + arm:  # every other setting is Config's default
-        assert {k: v for k, v in c.to_dict().items() if k not in own} == {
-            k: v for k, v in default.items() if k not in own
-        }
+    for c in pm + arm:  # every other setting is Config's default (for this method)
+        default = Config(**{k: getattr(c, k) for k in own}).to_dict()
+        assert c.to_dict() == default
+        if c.uses_model:
+            assert (c.gp_refit, c.acquisition, c.polish, c.n_particles) == ("best", "logei", 600, 8)
     assert len(paper_configs("arm-push", trials=3)) == 8 * 3
     assert set(PAPER) == {"point-mass", "arm-push"}
     with pytest.raises(ConfigError, match="trials"):

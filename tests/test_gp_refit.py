@@ -192,7 +192,8 @@ def test_dynamics_model_takes_the_refit_and_mean_from_the_config():
     model = dynamics_model(Config(gp_refit="best", gp_mean="linear"))
     assert model.refit == "best" and model.mean == "linear"
     assert model.bounds == G._BEST_BOUNDS
-    legacy = dynamics_model(Config())
+    legacy = dynamics_model(Config(gp_refit="warm"))  # the 0.1 default
+    assert dynamics_model(Config()).refit == "best"  # the default since 0.2.0
     assert legacy.refit == "warm" and legacy.mean == "zero" and legacy.linear is None
     assert legacy.bounds == (G._VARIANCE_BOUNDS, G._LENGTHSCALE_BOUNDS, G._NOISE_BOUNDS)
     with pytest.raises(ValueError, match="refit must be"):

@@ -21,6 +21,8 @@ from mbmf.config import PRESETS, Config
 from mbmf.paths import ROOT, notebooks_dir
 from mbmf.results import ResultStore
 
+TINY_NB = dict(iterations=2, n_init=2, direct_maxfun=30, surface_restarts=0, gp_restarts=0)
+
 NOTEBOOKS = [
     "bias",
     "fig1",
@@ -74,9 +76,11 @@ def test_check_accepts_and_normalises():
         ({"colour": 1}, "unknown parameter 'colour'"),
         (
             {"preset": "turbo"},
-            "parameter preset must be one of 'paper', 'fast', 'revised'; got 'turbo'",
+            "parameter preset must be one of 'paper', 'fast', 'revised', 'legacy'; got 'turbo'",
         ),
         ({"preset": 1}, "parameter preset must be one of"),
+        ({"version": "9.9"}, "parameter version (the package version of the result set shown)"),
+        ({"version": 0.1}, "must be one of '0.1.0', '0.2.0'; got 0.1"),
     ],
 )
 def test_check_rejects_bad_parameters(params, message):
@@ -115,6 +119,9 @@ def test_figure_name():
     assert notebook.figure_name("fig3", {"task": "arm-push", "F": 10, "K": 15}) == "fig3-F10"
     assert notebook.figure_name("fig6", {"Fs": (2, 8), "seed": 0}) == "fig6-Fs2_8"
     assert notebook.figure_name("table1", {"preset": "fast", "seed": 0}) == "table1-presetfast"
+    shown = {"version": notebook.SHOWN_VERSION, "F": 1}
+    assert notebook.figure_name("fig3", shown) == "fig3"
+    assert notebook.figure_name("fig3", {**shown, "version": "9.9.9"}) == "fig3-version9.9.9"
     assert notebook.check(preset="fast") == {"preset": "fast"}
 
 
@@ -161,11 +168,50 @@ def test_results_computes_missing_and_then_loads(tmp_path):
     pd.testing.assert_frame_equal(frame, again)
     # A preset's settings, with explicit settings on top, are other trials.
     fast = notebook.results("point-mass", ["MF"], preset="fast", direct_maxfun=30, **kw)
-    assert set(fast["gp_fit"]) == {"numpy"} and set(fast["direct_maxfun"]) == {30}
-    assert set(fast["n_particles"]) == {PRESETS["fast"]["n_particles"]}
+    assert set(fast["direct_maxfun"]) == {30}
+    assert set(fast["polish"]) == {PRESETS["fast"]["polish"]} != set(frame["polish"])
     assert len(store.configs()) == 4
     with pytest.raises(notebook.ParameterError, match="preset must be one of"):
         notebook.results("point-mass", ["MF"], preset="turbo", **kw)
+
+
+def test_results_read_a_released_set_and_never_compute_into_it(tmp_path):
+    """A result set of another version (the 0.1.0 set the committed notebooks show) is read
+    with the settings that version gave the preset; a trial missing from it is an error
+    that says how to get this version's set, and nothing is computed or stored."""
+    from mbmf.config import preset_settings
+    from mbmf.experiments import OtherVersionError
+    from mbmf.loop import run_trial
+
+    old = ResultStore(tmp_path, version="0.1.0")
+    settings = {**preset_settings("paper", "0.1.0"), **TINY_NB}
+    cfg = Config(task="point-mass", method="mf", seed=0, **settings)
+    assert (cfg.gp_fit, cfg.n_particles, cfg.acquisition, cfg.polish) == ("gpy", 20, "ei", 0)
+    old.save(run_trial(cfg))
+    kw = dict(iterations=TINY_NB["iterations"], progress=False, store=ResultStore(tmp_path))
+    small = {k: v for k, v in TINY_NB.items() if k != "iterations"}
+    frame = notebook.results("point-mass", ["MF"], trials=1, version="0.1.0", **small, **kw)
+    assert frame["cost"].tolist() == [r.cost for r in old.load(cfg).records]
+    assert set(frame["n_particles"]) == {20} and set(frame["acquisition"]) == {"ei"}
+    with pytest.raises(OtherVersionError, match=r"1 trial\(s\) are not stored under version 0.1.0"):
+        notebook.results("point-mass", ["MF"], trials=2, version="0.1.0", **small, **kw)
+    with pytest.raises(OtherVersionError, match="-p version '0.2.0'"):
+        notebook.results("point-mass", ["MB"], trials=1, version="0.1.0", **small, **kw)
+    assert len(list(tmp_path.rglob("*.json.gz"))) == 1
+    # The current version's set is another one: computed where missing, stored apart.
+    new = notebook.results("point-mass", ["MF"], trials=1, **small, **kw)
+    assert set(new["acquisition"]) == {"logei"} and set(new["polish"]) == {600}
+    assert len(list(tmp_path.rglob("*.json.gz"))) == 2
+
+
+def test_shown_set_names_the_version():
+    import mbmf
+
+    assert notebook.shown_set(mbmf.__version__) == (
+        f"result set: mbmf {mbmf.__version__}, paper preset (this version)"
+    )
+    line = notebook.shown_set("0.1.0", "fast")
+    assert line.startswith("result set: mbmf 0.1.0, fast preset (stored, read only;")
 
 
 # ------------------------------------------------------------------ the notebooks
@@ -296,16 +342,31 @@ def test_notebook_computes_a_setting_that_is_not_stored(tmp_path, monkeypatch):
     a name that says so, the number of trials too)."""
     monkeypatch.setenv("MBMF_RESULTS", str(tmp_path / "results"))
     monkeypatch.setenv("MBMF_FIGURES", str(tmp_path / "figures"))
-    nb = _execute(tmp_path, "fig1", trials=1, iterations=2, F=1, K=1)
+    import mbmf
+
+    nb = _execute(tmp_path, "fig1", trials=1, iterations=2, F=1, K=1, version=mbmf.__version__)
     stored = ResultStore(tmp_path / "results").configs()
     assert sorted(c.label for c in stored) == ["MB", "MB+MF (K=1)", "MBMF (F=1)", "MF", "Random"]
     assert all(c.iterations == 2 for c in stored)
-    assert (tmp_path / "figures" / "fig1-trials1-iterations2-F1-K1.png").is_file()
-    assert (tmp_path / "figures" / "fig1-trials1-iterations2-F1-K1.pdf").is_file()
+    name = f"fig1-trials1-iterations2-F1-K1-version{mbmf.__version__}"
+    assert (tmp_path / "figures" / f"{name}.png").is_file()
+    assert (tmp_path / "figures" / f"{name}.pdf").is_file()
     printed = [
         o["text"] for c in nb.cells for o in c.get("outputs", []) if o.get("name") == "stdout"
     ]
     assert "point-mass, 2 iterations: 5 configurations x 1 trial (seed 0)\n" in printed
+
+
+def test_notebook_on_the_released_set_refuses_to_compute(tmp_path, monkeypatch):
+    """The committed notebooks show the released set: a setting it does not hold stops the
+    notebook with the way to compute it at this version, before anything is computed."""
+    monkeypatch.setenv("MBMF_RESULTS", str(tmp_path / "results"))
+    monkeypatch.setenv("MBMF_FIGURES", str(tmp_path / "figures"))
+    with pytest.raises(papermill.PapermillExecutionError) as err:
+        _execute(tmp_path, "fig1", trials=1, iterations=2, F=1, K=1)
+    assert err.value.ename == "OtherVersionError"
+    assert f"not stored under version {notebook.SHOWN_VERSION}" in err.value.evalue
+    assert not list((tmp_path / "results").rglob("*.json.gz"))
 
 
 def test_figure_name_says_the_number_of_trials():

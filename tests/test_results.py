@@ -121,14 +121,14 @@ def test_slugs_of_every_method(tmp_path):
     assert store.path(cfgs[2]).name.startswith("012-")
 
 
-_OTHER_CHOICE = {
-    "gp_fit": "numpy",
+_OTHER_CHOICE = {  # a value other than the default
+    "gp_fit": "gpy",
     "model": "oracle",
-    "gp_refit": "best",
+    "gp_refit": "warm",
     "gp_mean": "linear",
-    "surface_bounds": "standard",
+    "surface_bounds": "legacy",
     "surface_warp": "log",
-    "acquisition": "logei",
+    "acquisition": "ei",
 }
 
 
@@ -156,16 +156,34 @@ def test_key_depends_on_every_field_and_the_version():
 
 
 def test_fields_added_later_enter_the_key_only_when_changed():
-    """Trials stored before a field existed ran with its default: the key of a default
-    configuration is the key of the fields that existed then, so those trials are found."""
+    """Trials stored before a field existed ran with the value it had then
+    (``KEYED_IF_CHANGED``, frozen; not today's default): the key of a configuration with
+    those values is the key of the fields that existed then, so those trials are found, and
+    a stored document that lacks the fields is read with those values."""
     import hashlib
 
     from mbmf.config import KEYED_IF_CHANGED
 
-    cfg = Config(task="arm-push", method="mbmf", F=10, seed=3)
+    cfg = Config(task="arm-push", method="mbmf", F=10, seed=3, **KEYED_IF_CHANGED)
     old_fields = {k: v for k, v in cfg.to_dict().items() if k not in KEYED_IF_CHANGED}
     text = canonical_json({"config": old_fields, "version": mbmf.__version__})
     assert config_key(cfg) == hashlib.sha256(text.encode()).hexdigest()
+    # Today's defaults differ from those values where 0.2.0 changed them: they are keyed.
+    default = Config(task="arm-push", method="mbmf", F=10, seed=3)
+    keyed = {k for k in KEYED_IF_CHANGED if getattr(default, k) != KEYED_IF_CHANGED[k]}
+    assert keyed == {"gp_fit", "gp_refit", "surface_bounds", "acquisition", "polish"}
+    text = canonical_json(
+        {
+            "config": {**old_fields, **{k: getattr(default, k) for k in keyed}},
+            "version": mbmf.__version__,
+        }
+    )
+    assert config_key(default) == hashlib.sha256(text.encode()).hexdigest()
+    doc = trial_to_dict(tiny_trial(**KEYED_IF_CHANGED))
+    for name in KEYED_IF_CHANGED:
+        del doc["config"][name]
+    read = trial_from_dict(doc)
+    assert {k: getattr(read.config, k) for k in KEYED_IF_CHANGED} == KEYED_IF_CHANGED
     changed = cfg.replace(surface_lengthscale_prior=0)
     assert config_key(changed) != config_key(cfg)
     with pytest.raises(ConfigError, match="surface_lengthscale_prior must be 0 or 1"):

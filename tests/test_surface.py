@@ -144,7 +144,10 @@ _LEGACY = {
 
 @pytest.mark.parametrize("kind", ["constant", "model"])
 @pytest.mark.parametrize("explicit", [False, True], ids=["defaults", "legacy-none"])
-def test_legacy_settings_give_exactly_the_old_numbers(kind, explicit):
+def test_legacy_settings_give_the_old_numbers(kind, explicit):
+    """The 0.1 settings fit the stored hyperparameters and predictions, to round-off: the
+    bits differ between CPUs (1e-15 relative seen), so the tolerance is that of an
+    optimum of the marginal likelihood, sqrt(machine epsilon) relative, not bit-identity."""
     X, y, Xt = _fixed_data()
     prior = None if kind == "constant" else (lambda T: 0.5 * (T**2).sum(1) + 30)
     kw = dict(bounds="legacy", warp="none") if explicit else {}
@@ -152,10 +155,11 @@ def test_legacy_settings_give_exactly_the_old_numbers(kind, explicit):
     s.fit(X, y, np.random.default_rng(3))
     mu, sd = s.predict(Xt)
     params, want_mu, want_sd = _LEGACY[kind]
-    np.testing.assert_array_equal(s.gp.param_array, params)
-    np.testing.assert_array_equal(mu, want_mu)
-    np.testing.assert_array_equal(sd, want_sd)
-    assert s.y_best == -1.67603496451054
+    tol = dict(rtol=1.5e-8, atol=0.0)  # sqrt(2.2e-16)
+    np.testing.assert_allclose(s.gp.param_array, params, **tol)
+    np.testing.assert_allclose(mu, want_mu, **tol)
+    np.testing.assert_allclose(sd, want_sd, **tol)
+    assert s.y_best == -1.67603496451054  # an observed cost, standardised: no optimiser
 
 
 def _branin_data(n: int = 8):

@@ -1,0 +1,141 @@
+"""What reproducibility a trial promises, and the checks of it.
+
+A trial is deterministic on one machine: every random number comes from its seed and BLAS
+runs on one thread (:func:`mbmf.loop.run_trial`). Across machines its floating-point bits
+depend on the numerics underneath (numpy and its SIMD dispatch, the BLAS build and the
+kernel it picks for the CPU, MuJoCo), and a BO trial amplifies a difference of 1e-15 into
+another proposal at its first near tie. So the package promises two things:
+
+* **the same numerics** (equal :func:`fingerprint`): a re-run is bit-identical;
+* **other numerics**: a re-run agrees to round-off up to its first decision, the first
+  optimisation of the trial (:func:`first_decision`): the initial rollouts agree (relative
+  1e-9; measured: bit-identical between an Intel and an AMD machine). The first decision
+  itself already parts: the first dynamics model's fit (restarts of a non-convex marginal
+  likelihood) gives a ``J_L`` at the stored first proposal that differs by 5e-5 to 1e-1
+  relative between those machines (0.0004 to 2.9 of its Monte-Carlo standard error), and a
+  BO trial's first surface fit is a near tie in the same way. After it only the statistics
+  over trials carry over: the tables within their standard errors. ``mbmf verify`` re-runs
+  stored trials and reports how many are identical and the paired difference of the final
+  cost.
+
+Every stored trial carries the fingerprint of the machine that computed it (``"numerics"``
+in its document; trials stored before 0.2.0 have none and count as other numerics).
+"""
+
+from __future__ import annotations
+
+import functools
+import platform
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["FirstDecision", "first_decision", "fingerprint", "same_numerics"]
+
+_SIMD_FLAGS = ("avx512f", "avx512_bf16", "avx512_fp16", "avx2", "fma", "sse4_2")
+
+
+def _cpu() -> str:
+    """``"AuthenticAMD x86_64 avx2 fma sse4_2"``: the vendor and the SIMD extensions that
+    numpy's and OpenBLAS's kernel dispatch look at (``/proc/cpuinfo``; the machine alone
+    elsewhere)."""
+    vendor, flags = "", set()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                key = key.strip()
+                if key == "vendor_id" and not vendor:
+                    vendor = value.strip()
+                elif key == "flags":
+                    flags = set(value.split())
+                    break
+    except OSError:
+        pass
+    simd = [f for f in _SIMD_FLAGS if f in flags]
+    return " ".join([vendor or "unknown", platform.machine(), *simd])
+
+
+@functools.cache
+def fingerprint() -> dict[str, str]:
+    """The numerics that decide a trial's last bits on this machine: numpy's version, the
+    BLAS libraries loaded (implementation, version and the kernel chosen for this CPU, as
+    threadpoolctl reports them), MuJoCo's version and the CPU class (:func:`_cpu`).
+
+    Returns:
+        ``{"numpy": ..., "blas": ..., "mujoco": ..., "cpu": ...}`` (strings).
+    """
+    import mujoco
+    import scipy.linalg  # noqa: F401  (loads scipy's BLAS too)
+    from threadpoolctl import threadpool_info
+
+    np.ones((2, 2)) @ np.ones((2, 2))  # make sure numpy's BLAS is loaded
+    blas = sorted(
+        {
+            f"{d.get('internal_api')} {d.get('version')} {d.get('architecture')}"
+            for d in threadpool_info()
+            if d.get("user_api") == "blas"
+        }
+    )
+    return {
+        "numpy": np.__version__,
+        "blas": "; ".join(blas) or "unknown",
+        "mujoco": mujoco.__version__,
+        "cpu": _cpu(),
+    }
+
+
+def same_numerics(stored: dict | None) -> bool:
+    """Whether a stored fingerprint (``None``: not recorded) is this machine's."""
+    return stored is not None and dict(stored) == fingerprint()
+
+
+@dataclass(frozen=True)
+class FirstDecision:
+    """A re-run against a stored trial up to its first decision (:func:`first_decision`)."""
+
+    initial_cost_error: float
+    """Largest relative difference of the initial policies' costs (0: identical)."""
+    initial_theta_equal: bool
+    """Whether the initial policies are the same numbers."""
+    model_cost_error: float
+    """Relative difference of ``J_L`` at the stored first proposal: the stored value against
+    the re-fitted first model's (NaN for a method without a model before its first
+    proposal: MF, random search). Reported, not part of :meth:`agrees`: the model fit is
+    the first decision, where machines part."""
+
+    def agrees(self, rtol: float = 1e-9) -> bool:
+        """The initial rollouts agree to round-off (``rtol`` relative), the policies exactly."""
+        return self.initial_theta_equal and not self.initial_cost_error > rtol
+
+
+def _relative(a: np.ndarray, b: np.ndarray) -> float:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    scale = np.maximum(np.maximum(np.abs(a), np.abs(b)), np.finfo(float).tiny)
+    return float(np.max(np.abs(a - b) / scale)) if a.size else 0.0
+
+
+def first_decision(stored) -> FirstDecision:
+    """Re-run a stored trial (:class:`mbmf.loop.TrialResult`) up to its first decision:
+    its initial rollouts, and for a model-based method the first dynamics model (fitted on
+    them, Algorithm 1 lines 1-5) and its ``J_L`` at the stored first proposal, which is
+    what the stored record of iteration 1 holds.
+
+    The model-based part runs :func:`mbmf.loop.first_model_cost`; compared against the
+    stored trial these are the computations whose results do not depend on a near tie, so
+    they agree to round-off on any IEEE machine.
+    """
+    from mbmf.loop import first_model_cost, run_trial
+
+    config = stored.config
+    short = run_trial(config.replace(iterations=1, method="random"), blas_threads=1)
+    n = config.n_init
+    init_stored, init_new = stored.records[:n], short.records[:n]
+    theta_equal = all(a.theta == b.theta for a, b in zip(init_stored, init_new, strict=True))
+    cost_error = _relative([r.cost for r in init_stored], [r.cost for r in init_new])
+    model_error = float("nan")
+    first = stored.records[n]
+    if config.uses_model and np.isfinite(first.model_cost):
+        jl = first_model_cost(config, np.asarray(first.theta)[None, :])[0]
+        model_error = _relative([first.model_cost], [jl])
+    return FirstDecision(cost_error, theta_equal, model_error)
