@@ -3,6 +3,7 @@
 ::
 
     mbmf run --task point-mass --method mbmf --F 10 --trials 30 [--jobs 2]
+    mbmf verify --task point-mass --method mb --trials 5 --version 0.1.0   # re-run, compare
     mbmf status [--preset fast] [--version 0.1.0]
     mbmf reproduce [--jobs N] [--scheduler tcp://host:8786] [--no-notebooks] [--no-sweep]
     mbmf reproduce --preset fast --jobs 2      # the whole paper at the fast preset
@@ -147,18 +148,11 @@ def _add_parallel(p: argparse.ArgumentParser) -> None:
     )
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of ``mbmf``."""
+def _add_config_options(run: argparse.ArgumentParser, defaults: dict) -> None:
+    """The options of one configuration over seeds (``run`` and ``verify``): every
+    :class:`~mbmf.config.Config` field, ``--trials`` and ``--seed-start``."""
     from mbmf.config import METHODS
 
-    defaults = _config_defaults()
-    parser = argparse.ArgumentParser(
-        prog="mbmf",
-        description="MBMF: model-based priors for model-free RL (Bansal et al., 2017).",
-    )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-
-    run = sub.add_parser("run", help="run (or load) trials of one configuration")
     run.add_argument("--task", default=defaults["task"], help="task name (default %(default)s)")
     run.add_argument(
         "--method",
@@ -191,9 +185,36 @@ def build_parser() -> argparse.ArgumentParser:
             default=argparse.SUPPRESS,  # not given: the preset's value, else Config's
             help=f"{_first_doc_line(name)} (default {default})",
         )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``mbmf``."""
+
+    defaults = _config_defaults()
+    parser = argparse.ArgumentParser(
+        prog="mbmf",
+        description="MBMF: model-based priors for model-free RL (Bansal et al., 2017).",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    run = sub.add_parser("run", help="run (or load) trials of one configuration")
+    _add_config_options(run, defaults)
     _add_preset(run, "the trials")
     _add_parallel(run)
     _add_common(run)
+
+    ver = sub.add_parser(
+        "verify",
+        help="re-run stored trials of one configuration here and compare (nothing is stored)",
+    )
+    _add_config_options(ver, defaults)
+    _add_preset(ver, "the trials")
+    _add_version(ver, "this version's", "re-run")
+    ver.add_argument(
+        "--jobs", type=int, default=1, metavar="N", help="worker processes (joblib); -1: all"
+    )
+    ver.add_argument("--no-progress", action="store_true", help="no progress bars (none shown)")
+    _add_common(ver)
 
     status = sub.add_parser("status", help="what is stored, what is missing of the paper set")
     _add_preset(status, "the paper set shown")
@@ -261,7 +282,8 @@ def _dispatch(args) -> int:
     from mbmf.results import ResultStoreError
 
     try:
-        return {"run": _run, "status": _status, "reproduce": _reproduce}[args.command](args)
+        commands = {"run": _run, "verify": _verify, "status": _status, "reproduce": _reproduce}
+        return commands[args.command](args)
     except (ConfigError, ResultStoreError, SchedulerError, _UsageError) as err:
         print(f"mbmf: error: {err}", file=sys.stderr)
         return 2
@@ -420,6 +442,41 @@ def _run(args) -> int:
         f"{np.mean(finals):.2f} ± {std} (mean ± std over {len(finals)} trials)"
     )
     return 0
+
+
+def _verify(args) -> int:
+    from mbmf.config import Config, ConfigError, preset_settings
+    from mbmf.experiments import PAPER
+    from mbmf.numerics import verify
+
+    if args.trials < 1:
+        raise ConfigError(f"trials must be at least 1; got {args.trials}")
+    if args.seed_start < 0:
+        raise ConfigError(f"seed must be at least 0; got {args.seed_start}")
+    if args.jobs < 1 and args.jobs != -1:
+        raise _UsageError(f"--jobs must be a positive integer or -1; got {args.jobs}")
+    store = _store(args)
+    settings = {**_config_defaults(), **preset_settings(args.preset, store.version)}
+    if not hasattr(args, "iterations") and args.task in PAPER:
+        settings["iterations"] = PAPER[args.task].iterations  # the paper's, as stored
+    settings.update({n: getattr(args, n) for n in settings if hasattr(args, n)})
+    settings.pop("seed")
+    configs = [
+        Config(seed=s, **settings) for s in range(args.seed_start, args.seed_start + args.trials)
+    ]
+    _check_method_options(args, configs[0])
+    store.check_readable()
+    stored = [store.load(c, strict=True) for c in configs]
+    missing = [c.seed for c, t in zip(configs, stored, strict=True) if t is None]
+    if missing:
+        raise _UsageError(
+            f"{len(missing)} of the {len(configs)} trials are not stored under mbmf "
+            f"{store.version} (seeds {', '.join(map(str, missing[:10]))}"
+            f"{', ...' if len(missing) > 10 else ''}); verify re-runs stored trials only"
+        )
+    report = verify(stored, jobs=args.jobs)
+    print(f"{report.text()}\n  (stored under mbmf {store.version}, {args.preset} preset)")
+    return 0 if report.as_promised else 1
 
 
 def _check_method_options(args, cfg) -> None:

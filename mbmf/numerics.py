@@ -30,7 +30,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["FirstDecision", "first_decision", "fingerprint", "same_numerics"]
+__all__ = [
+    "FirstDecision",
+    "VerifyReport",
+    "first_decision",
+    "fingerprint",
+    "same_numerics",
+    "verify",
+]
 
 _SIMD_FLAGS = ("avx512f", "avx512_bf16", "avx512_fp16", "avx2", "fma", "sse4_2")
 
@@ -139,3 +146,98 @@ def first_decision(stored) -> FirstDecision:
         jl = first_model_cost(config, np.asarray(first.theta)[None, :])[0]
         model_error = _relative([first.model_cost], [jl])
     return FirstDecision(cost_error, theta_equal, model_error)
+
+
+@dataclass(frozen=True)
+class VerifyReport:
+    """Stored trials re-run here (:func:`verify`)."""
+
+    label: str
+    """``"point-mass MB"``."""
+    n: int
+    """Trials re-run."""
+    same_numerics: int
+    """Of them, stored with this machine's fingerprint."""
+    identical: int
+    """Re-runs whose records equal the stored ones (timings aside)."""
+    identical_same: int
+    """Of the identical ones, those with this machine's fingerprint."""
+    initial_agree: int
+    """Re-runs whose initial rollouts agree with the stored ones to round-off."""
+    difference: float
+    """Mean over the trials of the final best cost, re-run minus stored."""
+    difference_se: float
+    """Its standard error (NaN for one trial)."""
+
+    @property
+    def as_promised(self) -> bool:
+        """Every trial of this machine's numerics identical, every other one agreeing to its
+        first decision."""
+        return self.identical_same == self.same_numerics and self.initial_agree == self.n
+
+    def text(self) -> str:
+        """The report, a line each."""
+        other = self.n - self.same_numerics
+        verdict = "as promised" if self.as_promised else "NOT as promised"
+        return "\n".join(
+            [
+                f"{self.label}: {self.n} stored trial(s) re-run here",
+                f"  stored on this machine's numerics: {self.same_numerics}; "
+                f"on other or unrecorded numerics: {other}",
+                f"  identical records: {self.identical}/{self.n} "
+                f"({self.identical_same}/{self.same_numerics} of this machine's)",
+                f"  initial rollouts agreeing to round-off: {self.initial_agree}/{self.n}",
+                f"  final best cost, re-run - stored: {self.difference:+.2f} ± "
+                f"{self.difference_se:.2f} (mean ± SE over {self.n} seeds)",
+                f"  {verdict}: bit-identical where the numerics are the same, "
+                "round-off agreement up to the first decision elsewhere",
+            ]
+        )
+
+
+def verify(stored: list, *, jobs: int = 1, rerun=None) -> VerifyReport:
+    """Re-run stored trials (:class:`mbmf.loop.TrialResult`, one configuration over seeds)
+    from scratch, store nothing, and compare: how many are identical, whether those on this
+    machine's numerics are, whether the others agree up to their first decision (the
+    initial rollouts, relative 1e-9), and the paired difference of the final best cost.
+
+    Args:
+        stored: the stored trials.
+        jobs: processes (joblib's loky backend; 1 runs here).
+        rerun: the function that re-runs a configuration (default
+            :func:`mbmf.loop.run_trial`; tests perturb it).
+    """
+    from joblib import Parallel, delayed
+
+    from mbmf.loop import run_trial
+    from mbmf.results import comparable
+
+    if not stored:
+        raise ValueError("no stored trials to verify")
+    rerun = run_trial if rerun is None else rerun
+    configs = [t.config for t in stored]
+    if jobs == 1:
+        new = [rerun(c) for c in configs]
+    else:
+        new = Parallel(n_jobs=jobs, backend="loky")(delayed(rerun)(c) for c in configs)
+    same = [same_numerics(t.numerics) for t in stored]
+    equal = [comparable(a) == comparable(b) for a, b in zip(stored, new, strict=True)]
+    agree = 0
+    for a, b in zip(stored, new, strict=True):
+        n = a.config.n_init
+        thetas = all(x.theta == y.theta for x, y in zip(a.records[:n], b.records[:n], strict=True))
+        error = _relative([r.cost for r in a.records[:n]], [r.cost for r in b.records[:n]])
+        agree += bool(thetas and not error > 1e-9)
+    d = np.array([b.final_cost - a.final_cost for a, b in zip(stored, new, strict=True)])
+    se = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else float("nan")
+    cfg = configs[0]
+    return VerifyReport(
+        label=f"{cfg.task} {cfg.label}",
+        n=len(stored),
+        same_numerics=sum(same),
+        identical=sum(equal),
+        identical_same=sum(e and s for e, s in zip(equal, same, strict=True)),
+        initial_agree=agree,
+        difference=float(np.mean(d)),
+        difference_se=se,
+    )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import socket
 import subprocess
@@ -780,3 +781,42 @@ def test_strip_run_metadata_joins_the_pieces_of_one_stream():
         ("stream", "stdout", "c\n"),
     ]
     nbformat.validate(nb)
+
+
+def test_verify_reruns_stored_trials_and_reports_them(tmp_path, capsys):
+    """``mbmf verify`` re-runs stored trials here and stores nothing: trials of this
+    machine's numerics are identical (exit 0); a deliberately perturbed re-run is reported
+    as not identical, with the paired difference of the final cost still computed."""
+    from mbmf.numerics import verify
+
+    results = tmp_path / "results"
+    args = ["--method", "mb", "--trials", "2", "--polish", "20"]
+    assert main(run(args, results)) == 0
+    capsys.readouterr()
+    files = sorted(results.rglob("*.json.gz"))
+    verify_args = ["verify", *TINY_ARGS, *args, "--results", str(results)]
+    assert main(verify_args) == 0
+    out = capsys.readouterr().out
+    assert "point-mass MB: 2 stored trial(s) re-run here" in out
+    assert "stored on this machine's numerics: 2; on other or unrecorded numerics: 0" in out
+    assert "identical records: 2/2 (2/2 of this machine's)" in out
+    assert "final best cost, re-run - stored: +0.00 ± 0.00 (mean ± SE over 2 seeds)" in out
+    assert sorted(results.rglob("*.json.gz")) == files  # nothing stored
+
+    store = ResultStore(results)
+    stored = [store.load(c) for c in store.configs()]
+
+    def perturbed(config):
+        trial = experiments.run_trial(config)
+        last = trial.records[-1]
+        trial.records[-1] = dataclasses.replace(last, best_cost=last.best_cost + 1.5)
+        return trial
+
+    report = verify(stored, rerun=perturbed)
+    assert (report.n, report.identical, report.same_numerics) == (2, 0, 2)
+    assert report.initial_agree == 2 and not report.as_promised
+    assert report.difference == pytest.approx(1.5) and report.difference_se == pytest.approx(0)
+    assert "NOT as promised" in report.text()
+    # Trials that are not stored are refused before anything runs.
+    assert main([*verify_args[:-2], "--seed-start", "5", "--results", str(results)]) == 2
+    assert "2 of the 2 trials are not stored under mbmf" in capsys.readouterr().err
