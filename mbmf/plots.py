@@ -853,11 +853,60 @@ def setting_figure(diffs: pd.DataFrame, *, base: str, other: str) -> Figure:
 
 
 # ------------------------------------------------------------------ files
+PLOTTED_DIGITS = 9
+"""Significant digits of every plotted coordinate (:func:`round_plotted`)."""
+
+
+def _rounded(values, digits: int = PLOTTED_DIGITS) -> np.ndarray:
+    a = np.asarray(values, dtype=float)
+    finite = np.isfinite(a) & (a != 0)
+    out = a.copy()
+    if finite.any():
+        mag = np.floor(np.log10(np.abs(a[finite])))
+        scale = 10.0 ** (digits - 1 - mag)
+        out[finite] = np.round(a[finite] * scale) / scale
+    return out
+
+
+def round_plotted(fig: Figure, digits: int = PLOTTED_DIGITS) -> None:
+    """Round the data of every line, marker collection, bar and band of ``fig`` to
+    ``digits`` significant digits, and the axes' view limits with them.
+
+    The statistics behind a figure (means, standard errors) differ in their last bits
+    between CPUs (numpy's SIMD reductions), and a PDF writes coordinates to enough digits to
+    show it: rounded, the files are byte-identical on any machine (as the notebooks' text
+    outputs are rounded), unless a value falls within 1e-15 of a rounding boundary."""
+    from matplotlib.collections import PathCollection, PolyCollection
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Rectangle
+
+    for ax in fig.axes:
+        for artist in ax.get_children():
+            if isinstance(artist, Line2D):
+                x, y = artist.get_xdata(), artist.get_ydata()
+                artist.set_data(_rounded(x, digits), _rounded(y, digits))
+            elif isinstance(artist, PathCollection):
+                artist.set_offsets(_rounded(artist.get_offsets(), digits))
+            elif isinstance(artist, PolyCollection):
+                for path in artist.get_paths():
+                    path.vertices = _rounded(path.vertices, digits)
+            elif isinstance(artist, Rectangle) and artist is not ax.patch:
+                x, y = artist.get_xy()
+                artist.set_xy((float(_rounded(x, digits)), float(_rounded(y, digits))))
+                artist.set_width(float(_rounded(artist.get_width(), digits)))
+                artist.set_height(float(_rounded(artist.get_height(), digits)))
+        # The view limits were computed from the unrounded data: rounded too (the figure
+        # is final here, so fixing them changes nothing else).
+        ax.set_xlim(*_rounded(ax.get_xlim(), digits))
+        ax.set_ylim(*_rounded(ax.get_ylim(), digits))
+
+
 def save(
     fig: Figure, name: str, *, dpi: int = 150, folder: Path | None = None
 ) -> tuple[Path, Path]:
     """Write ``<folder>/<name>.png`` (at ``dpi``) and ``<folder>/<name>.pdf``, without
-    timestamps so reruns give the same files.
+    timestamps and with the plotted data rounded (:func:`round_plotted`), so reruns give
+    the same files on any machine.
 
     Args:
         fig: the figure.
@@ -874,6 +923,7 @@ def save(
         raise ValueError(f"name must be a plain file name without folders; got {name!r}")
     folder = figures_dir() if folder is None else Path(folder)
     png, pdf = folder / f"{name}.png", folder / f"{name}.pdf"
+    round_plotted(fig)
     fig.savefig(png, dpi=dpi, metadata={"Software": None})
     fig.savefig(pdf, metadata={"CreationDate": None, "ModDate": None})
     return png, pdf

@@ -358,3 +358,49 @@ def test_paired_figure_lines_are_mean_differences_and_bands_their_se():
             np.testing.assert_allclose(ys.max() - ys.min(), 2 * d[:, 2].std(ddof=1) / np.sqrt(4))
     with pytest.raises(ValueError, match="shares a seed"):
         plots.paired_figure(frame, "point-mass", reference="MB+MF (K=7)")
+
+
+def test_saved_figures_do_not_depend_on_the_last_bits(tmp_path, monkeypatch):
+    """Another CPU computes the plotted statistics with other last bits (a reduction in
+    another order: relative differences of 1e-16 to 1e-12 after a few operations): data
+    1e-12 apart give byte-identical files, because what is plotted is rounded
+    (round_plotted); without the rounding they differ, so the test can fail."""
+    import matplotlib.pyplot as plt
+
+    rng = np.random.default_rng(11)
+    y = rng.uniform(10, 50, 30)
+    nudged = y * (1 + 1e-12 * rng.uniform(-1, 1, y.size))
+
+    def files(values, rounded=True):
+        if not rounded:
+            monkeypatch.setattr(plots, "round_plotted", lambda fig: None)
+        fig, ax = plt.subplots()
+        x = np.arange(values.size)
+        ax.plot(x, values)  # a line
+        ax.scatter(x, values / 2)  # markers
+        ax.fill_between(x, values - 1, values + 1, alpha=0.2)  # a band
+        ax.bar(x, values / 4)  # bars
+        png, pdf = plots.save(fig, "nudge", folder=tmp_path)
+        plt.close(fig)
+        return png.read_bytes(), pdf.read_bytes()
+
+    assert files(y) == files(nudged)
+    assert files(y, rounded=False)[1] != files(nudged, rounded=False)[1]
+
+
+def test_a_saved_figure_looks_the_same_rounded():
+    """Rounding to PLOTTED_DIGITS moves nothing visibly: the PNG of a real figure is the
+    same with and without it."""
+    rng = np.random.default_rng(12)
+    frame = results_frame(_random_trials(rng, ["MF", "MB"], seeds=4))
+    import io
+
+    def png(rounded):
+        fig = plots.paired_figure(frame, "point-mass", reference="MB")
+        if rounded:
+            plots.round_plotted(fig)
+        out = io.BytesIO()
+        fig.savefig(out, format="png", dpi=100, metadata={"Software": None})
+        return out.getvalue()
+
+    assert png(True) == png(False)
