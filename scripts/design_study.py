@@ -91,17 +91,22 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--reference", default=None, help="configuration for paired differences")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--report-only", action="store_true", help="report what is stored")
+    p.add_argument(
+        "--version",
+        default=None,
+        help="result set (package version) to read; another version's is read, never computed",
+    )
     a = p.parse_args(argv)
     if a.seeds[0] < 100:
         p.error("design studies use the design seeds (100 and above); 0-29 are for reporting")
-    settings = preset_settings(a.preset)
+    settings = preset_settings(a.preset, a.version)
     for item in a.set:
         field, _, value = item.partition("=")
         settings[field] = _value(value)
     settings["iterations"] = a.iterations or PAPER[a.task].iterations
     seeds = list(range(*a.seeds))
     configs = configs_for(a.task, a.labels, a.models, seeds, settings)
-    store = ResultStore()
+    store = ResultStore(version=a.version)
     t0 = time.perf_counter()
     if not a.report_only:
         run_sweep(configs, store, jobs=a.jobs, progress=False)
