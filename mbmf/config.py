@@ -253,11 +253,17 @@ class Config:
         _one_of(self, "surface_warp", ("none", "log"))
         _one_of(self, "acquisition", ("ei", "logei"))
         _at_least(self, "polish", 0)
-        from mbmf.models.registry import model_names
+        from mbmf.models.registry import model_names, model_tasks
 
         if self.model not in model_names():
             raise ConfigError(
                 f"model must be one of {', '.join(model_names())}; got {self.model!r}"
+            )
+        tasks = model_tasks(self.model)
+        if method in ("mb", "mb+mf", "mbmf") and tasks is not None and self.task not in tasks:
+            raise ConfigError(
+                f"model {self.model!r} is a simulator of task {' or '.join(tasks)}; "
+                f"it cannot be used on task {self.task!r}"
             )
         _at_least(self, "seed", 0)
         _at_least(self, "F", 1)

@@ -87,6 +87,10 @@ def free_port() -> int:
         (["--jobs", "0"], "--jobs must be"),
         (["--preset", "turbo"], "preset must be one of paper, fast, revised, legacy (version"),
         (["--gp-fit", "torch"], "gp_fit must be 'gpy' or 'numpy'; got 'torch'"),
+        (
+            ["--method", "mb", "--model", "box-mass-x2"],
+            "model 'box-mass-x2' is a simulator of task arm-push; it cannot be used on task",
+        ),
         # An explicit option the method does not use, or out of range.
         (["--method", "mf", "--F", "3"], "--F is the refit period of MBMF; --method mf does not"),
         (["--method", "mb", "--F", "1"], "--F is the refit period of MBMF; --method mb does not"),

@@ -20,22 +20,37 @@ __all__ = ["is_deterministic", "make_model", "model_names", "register_model"]
 
 _FACTORIES: dict[str, Callable[[Config], DynamicsModel]] = {}
 _DETERMINISTIC: set[str] = set()
+_TASKS: dict[str, tuple[str, ...]] = {}
 
 
 def register_model(
-    name: str, factory: Callable[[Config], DynamicsModel], *, deterministic: bool = False
+    name: str,
+    factory: Callable[[Config], DynamicsModel],
+    *,
+    deterministic: bool = False,
+    tasks: tuple[str, ...] | None = None,
 ) -> None:
     """Register ``factory(config) -> DynamicsModel`` under ``name`` (replacing any).
 
     ``deterministic``: the model's predictions have no variance, so every Monte-Carlo
     particle of ``J_L`` is the same and ``Config.n_particles`` does not matter (it is stored
-    at its default, so trials that differ only in it share a store key)."""
+    at its default, so trials that differ only in it share a store key). ``tasks``: the
+    tasks it models (``None``: any); :class:`~mbmf.config.Config` refuses it on another."""
     if not isinstance(name, str) or not name:
         raise ValueError(f"a model name must be a non-empty string, got {name!r}")
     _FACTORIES[name] = factory
     _DETERMINISTIC.discard(name)
+    _TASKS.pop(name, None)
     if deterministic:
         _DETERMINISTIC.add(name)
+    if tasks is not None:
+        _TASKS[name] = tuple(tasks)
+
+
+def model_tasks(name: str) -> tuple[str, ...] | None:
+    """The tasks model ``name`` was registered for (``None``: any task)."""
+    _ensure_builtin()
+    return _TASKS.get(name)
 
 
 def is_deterministic(name: str) -> bool:

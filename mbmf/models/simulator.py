@@ -263,7 +263,7 @@ def register_simulator_model(
             )
         return SimulatorDynamics(config.task, edit=edit, noise_std=noise_std, name=name)
 
-    register_model(name, factory, deterministic=not np.any(np.asarray(noise_std) > 0))
+    register_model(name, factory, deterministic=not np.any(np.asarray(noise_std) > 0), tasks=tasks)
 
 
 def _remove_obstacles(spec: mujoco.MjSpec) -> None:
