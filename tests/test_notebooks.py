@@ -354,7 +354,9 @@ def test_notebook_computes_a_setting_that_is_not_stored(tmp_path, monkeypatch):
     printed = [
         o["text"] for c in nb.cells for o in c.get("outputs", []) if o.get("name") == "stdout"
     ]
-    assert "point-mass, 2 iterations: 5 configurations x 1 trial (seed 0)\n" in printed
+    text = "".join(printed)
+    assert "point-mass, 2 iterations: 5 configurations x 1 trial (seed 0)\n" in text
+    assert f"result set: mbmf {mbmf.__version__}, paper preset (this version)\n" in text
 
 
 def test_notebook_on_the_released_set_refuses_to_compute(tmp_path, monkeypatch):
