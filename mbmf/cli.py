@@ -604,13 +604,13 @@ def _status(args) -> int:
         for (task, label, iterations, changed), n in sorted(others.items()):
             extra = f", {changed}" if changed else ""
             print(f"  {task} {label} ({iterations} iterations{extra}): {n} trial(s)")
-    optimal = _optimal_policies(store)
+    optimal, bad_optimal = _optimal_policies(store)
     if optimal:
         print("\noptimal policies (search on the true system, Fig. 2):")
         for doc in optimal:
             budget, seed = doc["budget"], doc["seed"]
             print(f"  {doc['task']}: J = {doc['cost']:.4f} (budget {budget}, seed {seed})")
-    stale = store.stale()
+    stale = store.stale() + bad_optimal
     versions: dict[str, int] = {}
     for s in stale:
         if s.reason == "other package version":
@@ -670,10 +670,31 @@ def _seed_ranges(seeds) -> str:
     return ", ".join(runs)
 
 
-def _optimal_policies(store) -> list[dict]:
-    folder = store.root / "optimal"
-    docs = [store.read_json(p.relative_to(store.root)) for p in sorted(folder.glob("*.json"))]
-    return [d for d in docs if d is not None and d.get("version") == store.version]
+def _optimal_policies(store) -> tuple[list[dict], list]:
+    """The stored optimal policies of this store's version, and the unreadable files
+    (:class:`mbmf.results.StaleResult`, checked as trial files are:
+    :func:`mbmf.experiments.check_optimal_doc`)."""
+    from mbmf.experiments import check_optimal_doc
+    from mbmf.results import CorruptResultError, StaleResult
+
+    good, bad = [], []
+    for path in sorted((store.root / "optimal").glob("*.json")):
+        try:
+            doc = store.read_json(path.relative_to(store.root), strict=True)
+            task = doc.get("task") if isinstance(doc, dict) else None
+            check_optimal_doc(doc, task if task in _task_names() else "point-mass", path)
+        except CorruptResultError as err:
+            bad.append(StaleResult(path, "?", "unreadable", err.reason))
+            continue
+        if doc["version"] == store.version:
+            good.append(doc)
+    return good, bad
+
+
+def _task_names() -> tuple[str, ...]:
+    from mbmf.task import task_names
+
+    return tuple(task_names())
 
 
 def _reproduce(args) -> int:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import hashlib
 import logging
+import math
 import os
 import sys
 from collections import deque
@@ -588,6 +589,41 @@ class OptimalPolicy:
     version: str
 
 
+def check_optimal_doc(doc, task: str, path) -> None:
+    """Check a stored optimal policy (``results/optimal/*.json``, :func:`optimal_policy`):
+    an object with ``kind``, ``task``, integer ``budget`` and ``seed``, string ``version``
+    and ``key``, ``theta`` a list of the task's number of finite parameters and a finite
+    ``cost``. Raises :class:`mbmf.results.CorruptResultError` naming the file and the
+    first problem, as for a trial file."""
+    from mbmf.task import make_task
+
+    def bad(reason: str):
+        raise CorruptResultError(path, reason)
+
+    if not isinstance(doc, dict):
+        bad(f"the document is a {type(doc).__name__}, not an object")
+    for name in ("kind", "task", "budget", "seed", "version", "key", "theta", "cost"):
+        if name not in doc:
+            bad(f"the document has no {name!r}")
+    if doc["kind"] != "optimal-policy" or doc["task"] != task:
+        bad(f"it is not the optimal policy of {task} (kind {doc['kind']!r}, task {doc['task']!r})")
+    for name in ("budget", "seed"):
+        if isinstance(doc[name], bool) or not isinstance(doc[name], int):
+            bad(f"{name} must be an integer, got {doc[name]!r}")
+    for name in ("version", "key"):
+        if not isinstance(doc[name], str):
+            bad(f"{name} must be a string, got {doc[name]!r}")
+    n = make_task(task).n_params
+    theta, cost = doc["theta"], doc["cost"]
+    if not isinstance(theta, list) or len(theta) != n:
+        bad(f"theta must be a list of {n} numbers, got {theta!r}")
+    for i, x in enumerate(theta):
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+            bad(f"theta[{i}] must be a finite number, got {x!r}")
+    if isinstance(cost, bool) or not isinstance(cost, (int, float)) or not math.isfinite(cost):
+        bad(f"cost must be a finite number, got {cost!r}")
+
+
 class OtherVersionError(ResultStoreError):
     """Trials (or an optimal policy) are missing from a store of another package version:
     they were computed by that version's code, which this version does not have."""
@@ -630,8 +666,23 @@ def optimal_policy(
     ident = {"task": task, "budget": int(budget), "seed": int(seed), "version": store.version}
     key = hashlib.sha256(canonical_json(ident).encode()).hexdigest()
     relpath = f"optimal/{task}-{key[:12]}.json"
-    doc = store.read_json(relpath)
-    if doc is None or doc.get("key") != key:
+    try:
+        doc = store.read_json(relpath, strict=True)
+        if doc is not None:
+            check_optimal_doc(doc, task, store.root / relpath)
+            if doc["key"] != key:
+                raise CorruptResultError(
+                    store.root / relpath, "its key is not the one its file name stands for"
+                )
+    except CorruptResultError as err:
+        import mbmf
+
+        if store.version != mbmf.__version__:
+            raise  # another version's: read only, never recomputed
+        aside = store.set_aside(err.path)
+        log.warning("%s; it is recomputed (the file is kept as %s)", err, aside.name)
+        doc = None
+    if doc is None:
         check_computable(store, 1)
         store.check_writable()
         theta, cost = search(task, budget, seed, verbose=verbose)

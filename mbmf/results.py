@@ -495,9 +495,11 @@ class ResultStore:
         """The key of ``config`` under this store's version (:func:`config_key`)."""
         return config_key(config, self.version)
 
-    def path(self, config: Config) -> Path:
-        """Where the trial of ``config`` is (or would be) stored."""
-        name = f"{config.seed:03d}-{self.key(config)[:12]}{_SUFFIX}"
+    def path(self, config: Config, version: str | None = None) -> Path:
+        """Where the trial of ``config`` is (or would be) stored (under ``version``, default
+        this store's)."""
+        key = self.key(config) if version is None else config_key(config, version)
+        name = f"{config.seed:03d}-{key[:12]}{_SUFFIX}"
         return self.root / config.task / method_slug(config) / name
 
     def check_readable(self) -> None:
@@ -556,7 +558,12 @@ class ResultStore:
                 return None
             version = doc.get("version") if isinstance(doc, dict) else None
             if isinstance(version, str) and version != self.version:
-                return None  # another package version: not this store's business
+                # The file has the name of this version's trial: its content disagrees.
+                raise CorruptResultError(
+                    path,
+                    f"it holds a trial of version {version}, but its name is the key of a "
+                    f"version-{self.version} trial",
+                )
             try:
                 trial = trial_from_dict(doc)
             except TrialFormatError as err:
@@ -697,11 +704,17 @@ class ResultStore:
         log.warning("skipped %s", err)
 
     # ---- generic documents (e.g. the optimal policies)
-    def read_json(self, relpath: str | os.PathLike) -> dict | None:
-        """A plain JSON document under the root, or ``None`` if absent or unreadable."""
+    def read_json(self, relpath: str | os.PathLike, *, strict: bool = False) -> Any:
+        """A plain JSON document under the root; ``None`` if absent, or if unreadable (with
+        ``strict``: :class:`CorruptResultError` naming the file)."""
+        path = self.root / relpath
         try:
-            return json.loads((self.root / relpath).read_text())
-        except (OSError, ValueError):
+            return json.loads(path.read_text())
+        except FileNotFoundError:
+            return None
+        except (OSError, ValueError) as err:
+            if strict:
+                raise CorruptResultError(path, f"not a JSON document ({err})") from None
             return None
 
     def write_json(self, relpath: str | os.PathLike, doc: dict) -> Path:
@@ -754,19 +767,23 @@ class ResultStore:
             if doc is None:  # removed since it was listed
                 continue
             version = doc.get("version") if isinstance(doc, dict) else None
-            if isinstance(version, str) and version != self.version:
-                stale.append(StaleResult(path, version, "other package version"))
-                continue
+            other = isinstance(version, str) and version != self.version
             try:
-                trial = trial_from_dict(doc) if keep_docs else None
-                config = trial.config if keep_docs else check_trial_dict(doc)[0]
+                trial = trial_from_dict(doc) if keep_docs and not other else None
+                config = trial.config if trial is not None else check_trial_dict(doc)[0]
             except TrialFormatError as err:
                 shown = version if isinstance(version, str) else "?"
                 stale.append(StaleResult(path, shown, "unreadable", str(err)))
                 continue
-            if doc["key"] != self.key(config) or self.path(config) != path:
-                # e.g. a Config field added since: the stored key no longer matches.
-                stale.append(StaleResult(path, version, "configuration fields changed"))
+            # One verdict for a file whose name and content disagree (another seed's trial
+            # copied in, a version edited): unreadable, as load() says (keys never change:
+            # mbmf.config.KEYED_IF_CHANGED).
+            if doc["key"] != config_key(config, version) or self.path(config, version) != path:
+                detail = "its configuration or key is not the one its file name stands for"
+                stale.append(StaleResult(path, version, "unreadable", detail))
+                continue
+            if other:
+                stale.append(StaleResult(path, version, "other package version"))
                 continue
             good.append((config, trial))
         return good, stale

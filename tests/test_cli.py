@@ -824,3 +824,86 @@ def test_verify_reruns_stored_trials_and_reports_them(tmp_path, capsys):
     # Trials that are not stored are refused before anything runs.
     assert main([*verify_args[:-2], "--seed-start", "5", "--results", str(results)]) == 2
     assert "2 of the 2 trials are not stored under mbmf" in capsys.readouterr().err
+
+
+def _checksums(folder) -> dict:
+    import hashlib
+
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
+
+
+def test_a_file_whose_name_and_content_disagree_is_unreadable_everywhere(tmp_path, capsys):
+    """Another seed's trial copied under a trial's name, or a trial whose document names
+    another version than its name's key: one verdict, unreadable, from status (exit 1),
+    to_frame (warned, or raised with strict) and load; run sets it aside as *.corrupt and
+    recomputes it; nothing else stored is touched."""
+    import shutil
+
+    from mbmf.results import CorruptResultError, dumps_gz, loads_gz
+
+    results = tmp_path / "results"
+    assert main(run(["--method", "mf", "--trials", "3", "--seed-start", "4"], results)) == 0
+    store = ResultStore(results)
+    by_seed = {c.seed: store.path(c) for c in store.configs()}
+    shutil.copy(by_seed[6], by_seed[5])  # seed 6's trial under seed 5's name
+    doc = loads_gz(by_seed[4].read_bytes())
+    doc["version"] = "0.1.0"  # a version edited inside, the name kept
+    by_seed[4].write_bytes(dumps_gz(doc))
+    before = _checksums(results)
+    capsys.readouterr()
+    assert main(["status", "--results", str(results)]) == 1
+    out = capsys.readouterr().out
+    assert "2 stored file(s) are unreadable and not counted as stored" in out
+    assert out.count("its configuration or key is not the one its file name stands for") == 2
+    assert "stored trials: 1" in out
+    with pytest.raises(CorruptResultError):
+        store.to_frame(strict=True)
+    assert sorted(store.to_frame()["seed"].unique()) == [6]
+    for seed in (4, 5):
+        cfg = store.configs()[0].replace(seed=seed)
+        with pytest.raises(CorruptResultError, match="file name|version 0.1.0"):
+            store.load(cfg, strict=True)
+    assert _checksums(results) == before  # reading changed nothing
+    assert main(run(["--method", "mf", "--trials", "3", "--seed-start", "4"], results)) == 0
+    err = capsys.readouterr().err
+    assert err.count("it is recomputed (the file is kept as") == 2
+    after = _checksums(results)
+    for seed in (4, 5):
+        name = str(by_seed[seed].relative_to(results))
+        assert after[name + ".corrupt"] == before[name]  # the bad file kept aside
+    assert main(["status", "--results", str(results)]) == 0
+
+
+@pytest.mark.parametrize(
+    ("content", "reason"),
+    [
+        ("{not json", "not a JSON document"),
+        ("[1, 2]", "the document is a list, not an object"),
+        ('{"kind": "optimal-policy"}', "the document has no 'task'"),
+        ("COST_STRING", "cost must be a finite number, got 'low'"),
+    ],
+)
+def test_a_bad_optimal_policy_file_is_named(tmp_path, capsys, content, reason):
+    """results/optimal/*.json is checked like a trial file: status names it (exit 1), and
+    optimal_policy() sets it aside and recomputes it."""
+    import json
+
+    results = tmp_path / "results"
+    store = ResultStore(results)
+    good = experiments.optimal_policy("point-mass", budget=20, store=store)
+    (path,) = (results / "optimal").glob("*.json")
+    if content == "COST_STRING":
+        doc = json.loads(path.read_text())
+        doc["cost"] = "low"
+        content = json.dumps(doc)
+    path.write_text(content)
+    assert main(["status", "--results", str(results)]) == 1
+    out = capsys.readouterr().out
+    assert f"optimal/{path.name}: {reason}" in out or reason in out
+    again = experiments.optimal_policy("point-mass", budget=20, store=store)
+    assert again.cost == good.cost
+    assert (path.parent / (path.name + ".corrupt")).read_text() == content
