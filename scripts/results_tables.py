@@ -1,0 +1,79 @@
+"""Tables 1-2 of a result set on the seeds stored so far, beside another set on the same seeds.
+
+    python scripts/results_tables.py --trials 4                  # 0.2.0 against 0.1.0, seeds 0-3
+    python scripts/results_tables.py --version 0.1.0 --against 0.1.0 --trials 30
+
+For each configuration: the final best cost (mean ± std over the seeds) in ``--version``
+and in ``--against``, and in ``--version`` the paired difference against MB and against
+random search (mean ± SE over the seeds, :func:`mbmf.experiments.paired_differences`); then
+the compute of the stored trials (sum of their ``compute_seconds``). Nothing is computed:
+every trial must be stored (a partial set is read on the seeds it has complete, ``mbmf
+status`` says which).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import mbmf
+from mbmf import notebook
+from mbmf.config import preset_settings
+from mbmf.experiments import PAPER, paired_differences
+from mbmf.results import ResultStore
+
+
+def _pm(mean: float, spread: float) -> str:
+    return f"{mean:6.2f} ± {spread:5.2f}"
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--version", default=mbmf.__version__, help="result set shown")
+    p.add_argument("--against", default="0.1.0", help="result set beside it")
+    p.add_argument("--trials", type=int, required=True, help="seeds 0 .. trials - 1")
+    p.add_argument("--preset", default="paper")
+    a = p.parse_args()
+    total = 0.0
+    for task, spec in PAPER.items():
+        labels = ["MF", "MB", *[f"MB+MF (K={k})" for k in spec.K]]
+        labels += [*[f"MBMF (F={f})" for f in spec.F], "Random"]
+        kw = dict(trials=a.trials, iterations=spec.iterations, preset=a.preset, progress=False)
+        for version in (a.version, a.against):  # read only: refuse to compute
+            settings = preset_settings(a.preset, version)
+            configs = notebook.configs_of(
+                task, labels, trials=a.trials, iterations=spec.iterations, **settings
+            )
+            missing = ResultStore(version=version).missing(configs)
+            if missing:
+                p.error(
+                    f"{len(missing)} {task} trials of seeds 0-{a.trials - 1} are not stored "
+                    f"under {version} (e.g. {missing[0].label} seed {missing[0].seed})"
+                )
+        frame = notebook.results(task, labels, version=a.version, **kw)
+        other = notebook.results(task, labels, version=a.against, **kw)
+        mine, theirs = notebook.final_costs(frame), notebook.final_costs(other)
+        vs_mb = paired_differences(frame, reference="MB").set_index("label")
+        vs_random = paired_differences(frame, reference="Random").set_index("label")
+        print(
+            f"\n{task}, seeds 0-{a.trials - 1}, final best cost: {a.version} mean ± std | "
+            f"{a.against} | {a.version} vs MB, paired ± SE | vs Random"
+        )
+        for lab in labels:
+            cells = [_pm(mine.loc[lab, "mean"], mine.loc[lab, "std"])]
+            cells.append(_pm(theirs.loc[lab, "mean"], theirs.loc[lab, "std"]))
+            for table in (vs_mb, vs_random):
+                if lab in table.index:
+                    cells.append(
+                        f"{table.loc[lab, 'final']:+6.2f} ± {table.loc[lab, 'final_se']:.2f}"
+                    )
+                else:
+                    cells.append(" " * 13)
+            print(f"  {lab:<13} " + " | ".join(cells))
+        # As mbmf.experiments.compute_seconds: MB+MF's replayed MB iterations not counted.
+        own = frame[(frame["method"] != "mb+mf") | (frame["iteration"] > frame["K"])]
+        total += float(own[["t_model", "t_surface", "t_acquisition", "t_rollout"]].sum().sum())
+    print(f"\ncompute of these trials ({a.version}): {total / 3600:.2f} core-hours")
+
+
+if __name__ == "__main__":
+    main()
