@@ -37,8 +37,9 @@ reproduce: setup
 reproduce-fast: setup
 	$(PY) -m mbmf reproduce --preset fast --jobs $(JOBS)
 
+# As root (a container's default user) Jupyter refuses to start without --allow-root.
 lab: setup
-	$(VENV)/bin/jupyter lab notebooks/
+	$(VENV)/bin/jupyter lab notebooks/ $$([ "$$(id -u)" = 0 ] && echo --allow-root)
 
 lint: setup
 	$(VENV)/bin/ruff check mbmf tests scripts

@@ -411,6 +411,7 @@ def _client(args):
 
 def _run(args) -> int:
     from mbmf.config import Config, ConfigError, preset_settings
+    from mbmf.experiments import prefix_config
 
     if args.trials < 1:
         raise ConfigError(f"trials must be at least 1; got {args.trials}")
@@ -429,6 +430,7 @@ def _run(args) -> int:
     client = _client(args)
     try:
         n_before = len(store.missing(configs))
+        prefixes = store.missing(p for c in configs if (p := prefix_config(c)) is not None)
         results = _sweep(configs, store, client, args)
     finally:
         if client is not None:
@@ -436,6 +438,11 @@ def _run(args) -> int:
     cfg = configs[0]
     finals = np.array([r.final_cost for r in results])
     print(f"stored {len(results)} trials ({n_before} new) in {_display(store.path(cfg).parent)}")
+    if prefixes:  # an MB+MF trial's missing MB prefix is computed first, and stored too
+        print(
+            f"stored {len(prefixes)} MB trial(s) too, the prefix of MB+MF (K={cfg.K}) "
+            f"(new), in {_display(store.path(prefixes[0]).parent)}"
+        )
     std = f"{np.std(finals, ddof=1):.2f}" if len(finals) > 1 else "nan"
     print(
         f"{cfg.task} {cfg.label}: best cost after {cfg.iterations} iterations "
@@ -480,16 +487,17 @@ def _verify(args) -> int:
 
 
 def _check_method_options(args, cfg) -> None:
-    """``--F`` and ``--K`` given explicitly must be used by the method, and in range."""
+    """``--F`` and ``--K`` given explicitly must be used by the method, and in range
+    (:func:`mbmf.config.schedule_error`, the notebooks' rule too)."""
+    from mbmf.config import schedule_error
+
+    error = schedule_error(cfg.iterations, F=cfg.F if cfg.method == "mbmf" else None)
+    if error:
+        raise _UsageError(error)
     if hasattr(args, "F"):
         if cfg.method != "mbmf":
             raise _UsageError(
                 f"--F is the refit period of MBMF; --method {cfg.method} does not use it"
-            )
-        if args.F > cfg.iterations:
-            raise _UsageError(
-                f"--F {args.F} is larger than the iterations ({cfg.iterations}): the model "
-                "would never be refitted"
             )
     if hasattr(args, "K") and cfg.method != "mb+mf":
         raise _UsageError(

@@ -22,6 +22,7 @@ __all__ = [
     "V01_SETTINGS",
     "ConfigError",
     "preset_settings",
+    "schedule_error",
 ]
 
 METHODS = ("mf", "mb", "mb+mf", "mbmf", "random")
@@ -272,10 +273,9 @@ class Config:
             raise ConfigError("gp_inducing must be 0 (exact GPs) or at least 2; got 1")
         if method == "mb+mf" and self.K < 1:
             raise ConfigError(f"K must be at least 1 for mb+mf (K=0 would be MF); got {self.K}")
-        if method == "mb+mf" and self.K >= self.iterations:
-            raise ConfigError(
-                f"K must be smaller than iterations ({self.iterations}) for mb+mf; got {self.K}"
-            )
+        error = schedule_error(self.iterations, K=self.K if method == "mb+mf" else None)
+        if error:
+            raise ConfigError(error)
         _normalise_unused(self)
         if method != "mbmf":
             object.__setattr__(self, "F", 1)
@@ -337,6 +337,33 @@ def _normalise_unused(cfg: Config) -> None:
         unused += _SEARCH_FIELDS
     for name in unused:
         object.__setattr__(cfg, name, defaults[name])
+
+
+def schedule_error(
+    iterations: int, *, F: int | None = None, K: int | None = None, name: str | None = None
+) -> str | None:
+    """What is wrong with MBMF's refit period ``F`` or MB+MF's switch point ``K`` for a
+    trial of ``iterations`` iterations (``None`` if nothing): ``F`` at most ``iterations``
+    (Algorithm 1 refits the model every ``F`` iterations; a larger ``F`` would never refit
+    it), ``K`` below ``iterations`` (MB+MF runs MB for ``K`` iterations, then MF).
+
+    The one rule of the command line and the notebooks' parameters (:func:`mbmf.notebook.check`);
+    ``name`` is how the value is called in the message (default ``"F"`` or ``"K"``).
+    :class:`Config` checks ``K`` by it, and lets ``F`` exceed ``iterations``: such a
+    configuration is the first iterations of a longer trial (a stored trial's first
+    iterations re-run, :mod:`mbmf.numerics`) or MBMF with a model that is not learned.
+    """
+    if F is not None and F > iterations:
+        return (
+            f"{name or 'F'} must be at most iterations ({iterations}): it is MBMF's refit "
+            f"period, and a larger one would never refit the model; got {F}"
+        )
+    if K is not None and K >= iterations:
+        return (
+            f"{name or 'K'} must be smaller than iterations ({iterations}): it is MB+MF's "
+            f"switch point from MB to MF; got {K}"
+        )
+    return None
 
 
 def _one_of(cfg: Config, name: str, allowed: tuple[str, ...]) -> None:

@@ -370,10 +370,10 @@ def run_sweep(
         progress: show a progress bar of the trials (tqdm, notebook-aware).
         connect_timeout: seconds to wait for the scheduler.
         confirm: asked, with the estimate, before a sweep estimated at more than
-            :data:`LONG_SWEEP_SECONDS` of compute starts (estimated from the stored trials
-            of the same configurations, :func:`describe_estimate`); returning false cancels
-            it. Without it the estimate is printed on stderr and the sweep goes on (never
-            waiting for an answer, e.g. in a notebook run by papermill).
+            :data:`LONG_SWEEP_SECONDS` of compute starts (estimated from every stored trial
+            of the same configurations, of any seed, :func:`describe_estimate`); returning
+            false cancels it. Without it the estimate is printed on stderr and the sweep goes
+            on (never waiting for an answer, e.g. in a notebook run by papermill).
 
     Raises:
         ResultStoreError: the store cannot be written (checked before anything runs).
@@ -407,7 +407,7 @@ def run_sweep(
         client = connect(scheduler, connect_timeout)
     try:
         store.check_writable(work)  # every target folder, before anything is computed
-        _announce(work, done.values(), confirm)
+        _announce(work, store.load_seeds(work), confirm)
     except BaseException:
         if client is not None:
             client.close()

@@ -28,6 +28,7 @@ from mbmf.config import (
     Config,
     ConfigError,
     preset_settings,
+    schedule_error,
 )
 from mbmf.experiments import PAPER, run_sweep, summary_table
 from mbmf.results import ResultStore, results_frame
@@ -140,7 +141,9 @@ def check(**params) -> dict:
     the integers of ``_INTEGERS`` (``trials``, ``iterations``, ``seed``, ``F``, ``K``,
     ``n_frames``, ``budget``, ...) and the lists ``Fs``, ``Ks`` and ``seeds`` of them;
     ``models``, a list of registered dynamics-model names (``mbmf.models.model_names()``).
-    ``K`` (and every entry of ``Ks``) must also be below ``iterations`` when both are given.
+    When ``iterations`` is given, ``F`` and every entry of ``Fs`` must be at most it and
+    ``K`` and every entry of ``Ks`` below it: the rule of :class:`Config` and the command
+    line (:func:`mbmf.config.schedule_error`).
 
     Raises:
         ParameterError: naming the first bad parameter, its value and what is allowed.
@@ -207,15 +210,15 @@ def check(**params) -> dict:
             out[name] = tuple(_integer(f"{name}[{i}]", v, low, what) for i, v in enumerate(value))
         else:
             raise ParameterError(f"unknown parameter {name!r}")
-    if "iterations" in out:
-        ks = [("K", out["K"])] if "K" in out else []
-        ks += [(f"Ks[{i}]", k) for i, k in enumerate(out.get("Ks", ()))]
-        for name, k in ks:
-            if k >= out["iterations"]:
-                raise ParameterError(
-                    f"parameter {name} (MB+MF's switch point) must be below iterations "
-                    f"({out['iterations']}); got {k}"
-                )
+    if "iterations" in out:  # the rule of Config and the command line (schedule_error)
+        named = [(n, {n[0]: v}) for n in ("F", "K") if (v := out.get(n)) is not None]
+        named += [
+            (f"{n}[{i}]", {n[0]: v}) for n in ("Fs", "Ks") for i, v in enumerate(out.get(n, ()))
+        ]
+        for name, value in named:
+            error = schedule_error(out["iterations"], name=f"parameter {name}", **value)
+            if error:
+                raise ParameterError(error)
     return out
 
 

@@ -193,8 +193,9 @@ def check_trial_dict(doc: Any) -> tuple[Config, dict, int]:
     value's type (integers, booleans, numbers, a known ``phase``; ``theta`` a list of the
     task's number of parameters); finiteness where required (``theta`` and the timings
     finite, timings and counts not negative; ``cost`` finite except where ``diverged`` is
-    true; ``best_cost`` NaN only while no cost so far is finite). ``model_cost`` and
-    ``model_cost_se`` may be anything numeric (NaN where there is no model).
+    true); ``best_cost`` the lowest finite cost so far (exactly, as the loop stores it; NaN
+    only while there is none). ``model_cost`` and ``model_cost_se`` may be anything
+    numeric (NaN where there is no model).
 
     Returns:
         ``(config, columns, n_records)``.
@@ -303,17 +304,24 @@ def check_trial_dict(doc: Any) -> tuple[Config, dict, int]:
             i, v = _first(columns[name], lambda v: type(v) not in _NUMBER)
             raise TrialFormatError(f"records.{name}[{i}] must be a number, got {_show(v)}")
     diverged = columns["diverged"]
-    any_finite = False
+    any_finite, running = False, math.nan
     for i, (cost, best) in enumerate(zip(columns["cost"], columns["best_cost"], strict=True)):
         if not math.isfinite(cost) and not diverged[i]:
             raise TrialFormatError(
                 f"records.cost[{i}] is {_show(cost)} but records.diverged[{i}] is false "
                 "(only a diverged run has no finite cost)"
             )
-        any_finite = any_finite or math.isfinite(cost)
+        if math.isfinite(cost):
+            running = cost if not any_finite else min(running, cost)
+            any_finite = True
         if not (math.isfinite(best) or (math.isnan(best) and not any_finite)):
             raise TrialFormatError(
                 f"records.best_cost[{i}] must be finite once a cost is, got {_show(best)}"
+            )
+        if any_finite and best != running:  # the loop stores min(cost[:i + 1]) exactly
+            raise TrialFormatError(
+                f"records.best_cost[{i}] is {_show(best)}, but the lowest finite cost of "
+                f"records 0 .. {i} is {_show(running)}"
             )
     for f in _RECORD_FIELDS:
         column = columns.get(f.name)
@@ -746,19 +754,32 @@ class ResultStore:
         except (ValueError, RecursionError) as err:  # JSON or UTF-8
             raise CorruptResultError(path, f"not JSON ({type(err).__name__}: {err})") from None
 
-    def _files(self) -> list[Path]:
+    def _files(self, folders: Iterable[str] = ("*/*",)) -> list[Path]:
         if not self.root.is_dir():
             return []
         return sorted(
-            p for p in self.root.glob(f"*/*/*{_SUFFIX}") if not p.name.startswith(_TMP_PREFIX)
+            p
+            for folder in folders
+            for p in self.root.glob(f"{folder}/*{_SUFFIX}")
+            if not p.name.startswith(_TMP_PREFIX)
         )
 
-    def _scan(self, keep_docs: bool = False):
+    def load_seeds(self, configs: Iterable[Config]) -> list[TrialResult]:
+        """Every stored trial (of this version) of the configurations of ``configs`` with
+        the seed aside: their trials of any seed, e.g. to estimate what other seeds cost
+        (:func:`mbmf.experiments.run_sweep`). Unreadable files are left out."""
+        wanted = {c.replace(seed=0) for c in configs}
+        folders = sorted({f"{c.task}/{method_slug(c)}" for c in wanted})
+        good, _ = self._scan(keep_docs=True, folders=folders)
+        return [t for c, t in good if c.replace(seed=0) in wanted]
+
+    def _scan(self, keep_docs: bool = False, folders: Iterable[str] = ("*/*",)):
         """``(good, stale)``: ``(config, trial or None)`` of every well-formed trial of this
-        version, and the files ignored (:class:`StaleResult`)."""
+        version (in ``folders``, globs of ``task/method``), and the files ignored
+        (:class:`StaleResult`)."""
         good: list[tuple[Config, TrialResult | None]] = []
         stale: list[StaleResult] = []
-        for path in self._files():
+        for path in self._files(folders):
             try:
                 doc = self._read(path)
             except CorruptResultError as err:

@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
+import shutil
 import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import nbformat
+import numpy as np
 import pytest
 
 import mbmf
@@ -57,6 +61,8 @@ def as_trial_of(trial: TrialResult, config: Config) -> TrialResult:
     records += [
         replace(rest[i % len(rest)], iteration=i + 1, theta=theta) for i in range(config.iterations)
     ]
+    best = np.fmin.accumulate([r.cost for r in records])  # as the loop keeps it
+    records = [replace(r, best_cost=float(b)) for r, b in zip(records, best, strict=True)]
     return TrialResult(config=config, records=records)
 
 
@@ -95,7 +101,7 @@ def free_port() -> int:
         (["--method", "mf", "--F", "3"], "--F is the refit period of MBMF; --method mf does not"),
         (["--method", "mb", "--F", "1"], "--F is the refit period of MBMF; --method mb does not"),
         (["--method", "mbmf", "--K", "2"], "--K is the number of MB iterations of MB+MF"),
-        (["--F", "3"], "--F 3 is larger than the iterations (2)"),
+        (["--F", "3"], "F must be at most iterations (2): it is MBMF's refit period"),
         # Empty results path, malformed scheduler address, non-finite time-outs.
         (["--scheduler", "garbage"], "--scheduler: 'garbage' is not a dask scheduler address"),
         (["--scheduler", "tcp://host"], "missing port number"),
@@ -416,8 +422,12 @@ def _rewrite(path, edit) -> None:
         (lambda d: d["config"].__setitem__("iterations", "two"), "config: iterations must be"),
         (lambda d: [d], "the document is a list, not an object"),
         (lambda d: d.__setitem__("n_records", 1), "n_records is 1, but a trial of"),
+        (  # best costs that contradict the costs would skew every table (issue 29)
+            lambda d: d["records"].__setitem__("best_cost", [0.0] * d["n_records"]),
+            "records.best_cost[0] is 0.0, but the lowest finite cost of records 0 .. 0 is",
+        ),
     ],
-    ids=["cost-string", "iterations-string", "list", "n_records-1"],
+    ids=["cost-string", "iterations-string", "list", "n_records-1", "best-cost-0"],
 )
 def test_malformed_stored_trial_in_status_and_run(edit, reason, tmp_path, capsys):
     results = tmp_path / "results"
@@ -620,6 +630,52 @@ def test_a_long_sweep_prints_its_estimate_or_asks(tmp_path, capsys, monkeypatch)
     assert main(run(["--method", "mf", "--trials", "3"], results)) == 0
     assert "stored 3 trials (1 new)" in capsys.readouterr().out
     assert all(p.read_bytes() == b for p, b in before.items())
+
+
+def test_a_long_sweep_of_new_seeds_is_estimated_from_the_stored_ones(tmp_path, capsys, monkeypatch):
+    # Issue 29, item 5: no trial of seeds 200-201 is stored; the seed-0 trial of the same
+    # configuration is, and the estimate comes from it.
+    results = tmp_path / "results"
+    _slow_stored_trial(results, 7200.0)
+    before = {p: p.read_bytes() for p in files_under(results)}
+    capsys.readouterr()
+    monkeypatch.setattr(sys.stdin, "isatty", lambda: True, raising=False)
+    monkeypatch.setattr("builtins.input", lambda prompt: "n")
+    args = ["--method", "mf", "--trials", "2", "--seed-start", "200"]
+    assert main(run(args, results)) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("mbmf: 2 trials to compute: about 4.0 core-hours (")
+    assert "mbmf: not started" in err
+    assert {p: p.read_bytes() for p in files_under(results)} == before
+    # Another configuration (MB) has no stored trial to estimate from: not asked.
+    monkeypatch.setattr("builtins.input", lambda prompt: pytest.fail("asked"))
+    assert main(run(["--method", "random", "--seed-start", "200"], results)) == 0
+
+
+def test_mb_plus_mf_says_it_stored_its_mb_prefix_too(tmp_path, capsys):
+    results = tmp_path / "results"
+    args = ["--method", "mb+mf", "--K", "1", "--trials", "1"]
+    assert main(run(args, results)) == 0
+    out = capsys.readouterr().out
+    assert "stored 1 trials (1 new)" in out
+    assert "stored 1 MB trial(s) too, the prefix of MB+MF (K=1) (new), in " in out
+    store = ResultStore(results)
+    (mb,) = [c for c in store.configs() if c.method == "mb"]
+    (mbplusmf_path,) = [store.path(c) for c in store.configs() if c.method == "mb+mf"]
+    assert len(files_under(results)) == 2
+    # A corrupt prefix is set aside and recomputed: said so, as is the MB+MF trial redone.
+    mb_path = store.path(mb)
+    mb_path.write_bytes(b"not gzip")
+    mbplusmf_path.unlink()
+    assert main(run(args, results)) == 0
+    out = capsys.readouterr().out
+    assert "stored 1 trials (1 new)" in out and "stored 1 MB trial(s) too" in out
+    assert mb_path.with_name(mb_path.name + ".corrupt").read_bytes() == b"not gzip"
+    assert store.load(mb) is not None
+    # Nothing new: neither line says new.
+    assert main(run(args, results)) == 0
+    out = capsys.readouterr().out
+    assert "stored 1 trials (0 new)" in out and "MB trial(s) too" not in out
 
 
 def test_a_long_sweep_in_a_notebook_prints_its_estimate_first(tmp_path, capsys, monkeypatch):
@@ -907,3 +963,25 @@ def test_a_bad_optimal_policy_file_is_named(tmp_path, capsys, content, reason):
     again = experiments.optimal_policy("point-mass", budget=20, store=store)
     assert again.cost == good.cost
     assert (path.parent / (path.name + ".corrupt")).read_text() == content
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="make is not installed")
+def test_make_lab_starts_jupyter_as_root_too(tmp_path):
+    """As root (a container's default user) Jupyter refuses to start without --allow-root;
+    `make lab` passes it then, and only then (a stand-in jupyter prints its arguments)."""
+    venv = tmp_path / "venv"
+    (venv / "bin").mkdir(parents=True)
+    jupyter = venv / "bin" / "jupyter"
+    jupyter.write_text('#!/bin/sh\necho "jupyter $*"\n')
+    jupyter.chmod(0o755)
+    (venv / ".installed").touch()  # set up already (newer than the lock)
+    out = subprocess.run(
+        ["make", "--no-print-directory", "lab", f"VENV={venv}", "-o", "system-deps"],
+        cwd=Path(__file__).resolve().parents[1],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    ).stdout
+    want = "jupyter lab notebooks/" + (" --allow-root" if os.getuid() == 0 else "")
+    assert out.splitlines()[-1].rstrip() == want

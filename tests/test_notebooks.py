@@ -71,8 +71,11 @@ def test_check_accepts_and_normalises():
         ({"Ks": "[5, 10]"}, "parameter Ks must be a non-empty list of integers; got '[5, 10]'"),
         ({"Ks": []}, "parameter Ks must be a non-empty list of integers"),
         ({"Fs": [1, 0]}, "parameter Fs[1] (MBMF's model-refit period) must be at least 1; got 0"),
-        ({"K": 25, "iterations": 25}, "parameter K (MB+MF's switch point) must be below"),
-        ({"Ks": [5, 30], "iterations": 25}, "parameter Ks[1] (MB+MF's switch point) must be below"),
+        ({"K": 25, "iterations": 25}, "parameter K must be smaller than iterations (25)"),
+        ({"Ks": [5, 30], "iterations": 25}, "parameter Ks[1] must be smaller than iterations"),
+        # The rule of Config and the command line (issue 29, item 6).
+        ({"F": 26, "iterations": 25}, "parameter F must be at most iterations (25): it is"),
+        ({"Fs": [1, 30], "iterations": 25}, "parameter Fs[1] must be at most iterations (25)"),
         ({"colour": 1}, "unknown parameter 'colour'"),
         (
             {"preset": "turbo"},
@@ -299,6 +302,12 @@ def _execute(tmp_path, name: str, **parameters):
         ("fig3", {"F": 0}, "parameter F (MBMF's model-refit period) must be at least 1; got 0"),
         ("fig1", {"task": "cube"}, "parameter task must be one of"),
         ("fig5", {"Ks": "abc"}, "parameter Ks must be a non-empty list of integers"),
+        # What `mbmf run --F 3 --iterations 2` refuses (issue 29, item 6): nothing computed.
+        (
+            "fig1",
+            {"F": 3, "iterations": 2, "K": 1, "trials": 1, "preset": "fast"},
+            "parameter F must be at most iterations (2): it is MBMF's refit period",
+        ),
         (
             "fig4",
             {"n_frames": "six"},
