@@ -148,6 +148,27 @@ def _add_parallel(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _F_option(text: str) -> int | str:
+    """``--F``: an integer, or ``auto`` (MBMF's automatic refit rule, ``--refit auto``)."""
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"invalid value {text!r}: an integer refit period or 'auto'"
+        ) from None
+
+
+def _from_args(args, settings: dict) -> dict:
+    """``settings`` with the configuration options given on the command line (``--F auto``
+    is ``refit="auto"``)."""
+    settings = {**settings, **{n: getattr(args, n) for n in settings if hasattr(args, n)}}
+    if settings.get("F") == "auto":
+        settings["F"], settings["refit"] = 1, "auto"
+    return settings
+
+
 def _add_config_options(run: argparse.ArgumentParser, defaults: dict) -> None:
     """The options of one configuration over seeds (``run`` and ``verify``): every
     :class:`~mbmf.config.Config` field, ``--trials`` and ``--seed-start``."""
@@ -162,9 +183,10 @@ def _add_config_options(run: argparse.ArgumentParser, defaults: dict) -> None:
     # Not given: Config's default; given with a method that does not use it: an error.
     run.add_argument(
         "--F",
-        type=int,
+        type=_F_option,
         default=argparse.SUPPRESS,
-        help=f"MBMF: refit period, at most --iterations (default {defaults['F']})",
+        help=f"MBMF: refit period, at most --iterations, or 'auto' (--refit auto) "
+        f"(default {defaults['F']})",
     )
     run.add_argument(
         "--K",
@@ -419,7 +441,7 @@ def _run(args) -> int:
         raise ConfigError(f"seed must be at least 0; got {args.seed_start}")
     _check_parallel(args)
     settings = {**_config_defaults(), **preset_settings(args.preset)}
-    settings.update({n: getattr(args, n) for n in settings if hasattr(args, n)})
+    settings = _from_args(args, settings)
     settings.pop("seed")
     configs = [
         Config(seed=s, **settings) for s in range(args.seed_start, args.seed_start + args.trials)
@@ -466,7 +488,7 @@ def _verify(args) -> int:
     settings = {**_config_defaults(), **preset_settings(args.preset, store.version)}
     if not hasattr(args, "iterations") and args.task in PAPER:
         settings["iterations"] = PAPER[args.task].iterations  # the paper's, as stored
-    settings.update({n: getattr(args, n) for n in settings if hasattr(args, n)})
+    settings = _from_args(args, settings)
     settings.pop("seed")
     configs = [
         Config(seed=s, **settings) for s in range(args.seed_start, args.seed_start + args.trials)

@@ -29,9 +29,9 @@ METHODS = ("mf", "mb", "mb+mf", "mbmf", "random")
 """The methods of the paper (Section 6.1, "Baselines details"), and random search: the best
 of as many executions of ``theta ~ N(0, I)`` in the box (the reference of every table: it
 shows how much a method learns)."""
-LABEL_PATTERN = re.compile(r"^(MF|MB|MB\+MF|MBMF|Random)(?: \(([KF])=(\d+)\))?$")
-"""The form of :attr:`Config.label` (``"MF"``, ``"MB+MF (K=5)"``, ``"MBMF (F=10)"``): groups
-method, ``"K"`` or ``"F"``, and its value."""
+LABEL_PATTERN = re.compile(r"^(MF|MB|MB\+MF|MBMF|Random)(?: \(([KF])=(\d+|auto)\))?$")
+"""The form of :attr:`Config.label` (``"MF"``, ``"MB+MF (K=5)"``, ``"MBMF (F=10)"``,
+``"MBMF (F=auto)"``): groups method, ``"K"`` or ``"F"``, and its value."""
 
 
 KEYED_IF_CHANGED: dict[str, int | str] = {
@@ -44,6 +44,9 @@ KEYED_IF_CHANGED: dict[str, int | str] = {
     "surface_warp": "none",
     "acquisition": "ei",
     "polish": 0,
+    "refit": "period",
+    "refit_z": 3,
+    "prior": "mean",
 }
 """Fields added after results were first stored, each with the value every trial had before
 the field existed. A field enters a trial's store key (:func:`mbmf.results.config_key`) only
@@ -212,6 +215,23 @@ class Config:
     polish: int = 600
     """Evaluations of local polishing after DIRECT in every policy search (the acquisition
     and MB's ``argmin J_L``); 0: DIRECT alone (the 0.1 default)."""
+    refit: str = "period"
+    """MBMF: when the dynamics model is refitted and ``J_L`` redefined (Algorithm 1, lines
+    12-14): ``"period"`` (every ``F`` iterations, the paper) or ``"auto"`` (after an
+    iteration where the prior was wrong by more than ``refit_z`` of the errors the response
+    surface expects of it, :meth:`mbmf.surface.ResponseSurface.prior_error`; label
+    ``MBMF (F=auto)``, ``F`` unused). Beyond the paper (its Section 7: "systematically
+    finding the optimal update frequency")."""
+    refit_z: int = 3
+    """MBMF with ``refit="auto"``: the prior's error at the newest policy (in the standard
+    deviations the response surface expects of it) above which the model is refitted.
+    Provisional: to be chosen on the design seeds (docs/method.md)."""
+    prior: str = "mean"
+    """MBMF: the model's part of the response surface: ``"mean"`` (``J_L`` as its prior
+    mean, Algorithm 1) or ``"distribution"`` (also the covariance of the Monte-Carlo
+    particle costs of ``J_L`` added to its kernel, the paper's footnote to Section 5:
+    "treat the full cost distribution as a prior"; :class:`mbmf.surface.ParticleCovariance`).
+    Needs ``surface_warp="none"``."""
     seed: int = 0
     """Trial seed: fixes the initial policies, the common random numbers and all restarts."""
 
@@ -253,6 +273,14 @@ class Config:
         _one_of(self, "surface_bounds", ("legacy", "standard"))
         _one_of(self, "surface_warp", ("none", "log"))
         _one_of(self, "acquisition", ("ei", "logei"))
+        _one_of(self, "refit", ("period", "auto"))
+        _at_least(self, "refit_z", 1)
+        _one_of(self, "prior", ("mean", "distribution"))
+        if method == "mbmf" and self.prior == "distribution" and self.surface_warp != "none":
+            raise ConfigError(
+                "prior='distribution' needs surface_warp='none' (the particle covariance is in "
+                f"cost units); got surface_warp={self.surface_warp!r}"
+            )
         _at_least(self, "polish", 0)
         from mbmf.models.registry import model_names, model_tasks
 
@@ -277,7 +305,7 @@ class Config:
         if error:
             raise ConfigError(error)
         _normalise_unused(self)
-        if method != "mbmf":
+        if method != "mbmf" or self.refit == "auto":
             object.__setattr__(self, "F", 1)
         if method != "mb+mf":
             object.__setattr__(self, "K", 0)
@@ -286,7 +314,7 @@ class Config:
     def label(self) -> str:
         """Human-readable method label, e.g. ``"MBMF (F=10)"``."""
         if self.method == "mbmf":
-            return f"MBMF (F={self.F})"
+            return f"MBMF (F={'auto' if self.refit == 'auto' else self.F})"
         if self.method == "mb+mf":
             return f"MB+MF (K={self.K})"
         if self.method == "random":
@@ -311,6 +339,7 @@ _GP_FIELDS = ("gp_max_points", "gp_inducing", "gp_restarts", "gp_fit")
 """Settings of the learned GP model (stored with their defaults when no GP is learned)."""
 _NEW_GP_FIELDS = ("gp_refit", "gp_mean")
 _SEARCH_FIELDS = ("surface_bounds", "surface_warp", "acquisition", "polish")
+_MBMF_FIELDS = ("refit", "refit_z", "prior")
 
 
 def _normalise_unused(cfg: Config) -> None:
@@ -335,6 +364,10 @@ def _normalise_unused(cfg: Config) -> None:
         unused.append("model")
     if cfg.method == "random":
         unused += _SEARCH_FIELDS
+    if cfg.method != "mbmf":
+        unused += _MBMF_FIELDS
+    elif cfg.refit != "auto":
+        unused.append("refit_z")
     for name in unused:
         object.__setattr__(cfg, name, defaults[name])
 

@@ -749,13 +749,15 @@ def summary_table(
 
 def _paper_order(table: pd.DataFrame) -> pd.DataFrame:
     """Rows of per-configuration ``table`` by task (in order of appearance), then MF, MB,
-    MB+MF by K, MBMF by F."""
+    MB+MF by K, MBMF by F (``F=auto`` after the fixed ones)."""
     tasks = list(dict.fromkeys(table["task"]))
+    auto = table["refit"] == "auto" if "refit" in table else False
     table = table.assign(
         _task=pd.Categorical(table["task"], categories=tasks, ordered=True),
         _method=table["method"].map(_METHOD_ORDER),
+        _F=np.where(auto, np.iinfo(np.int64).max, table["F"]),
     )
-    return table.sort_values(["_task", "_method", "K", "F"], kind="stable")
+    return table.sort_values(["_task", "_method", "K", "_F"], kind="stable")
 
 
 def model_bias(frame: pd.DataFrame) -> pd.DataFrame:

@@ -8,6 +8,11 @@ differ only in the prior of the response surface or in the proposal:
 * **MB+MF(K)**: MB for ``K`` iterations, then BO initialised with every cost seen;
 * **MBMF(F)**: BO whose prior mean is ``J_L``; ``f_L`` refitted every ``F`` iterations.
 
+Beyond the paper, MBMF options (``Config.refit``, ``Config.prior``): ``F=auto`` refits
+``f_L`` after an iteration where the prior was wrong by more than the surface expects
+(:meth:`~mbmf.surface.ResponseSurface.prior_error` above ``refit_z``), and the distribution
+prior adds the covariance of ``J_L``'s particle costs to the surface's kernel.
+
 One iteration is one execution on the real system. The trial seed fixes the initial
 policies (so all methods of a trial start from the same data), the common random numbers of
 ``J_L`` and every restart; each random stream is derived from ``(seed, stream, iteration)``,
@@ -17,6 +22,7 @@ so MB+MF(K) with seed ``s`` repeats MB with seed ``s`` exactly for its first ``K
 
 from __future__ import annotations
 
+import copy
 import logging
 import time
 from collections.abc import Callable
@@ -44,6 +50,7 @@ from mbmf.types import Transitions
 __all__ = [
     "IterationRecord",
     "TrialResult",
+    "TrialState",
     "dynamics_model",
     "first_model_cost",
     "run_trial",
@@ -230,120 +237,168 @@ def dynamics_model(cfg: Config, cls: type[GPDynamics] = GPDynamics) -> GPDynamic
 
 
 def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> TrialResult:
-    task = task if task is not None else make_task(config.task)
-    if rng is not None and prefix is not None:
-        raise ValueError("prefix= replays a trial of config.seed; it cannot be combined with rng=")
-    entropy = int(rng.integers(2**63)) if rng is not None else config.seed
-    streams = _Streams(entropy)
-    method, F, K = config.method, config.F, config.K
-    lo, hi = task.theta_low, task.theta_high
-    if model_factory is None:
-        from mbmf.models import make_model
-
-        model_factory = make_model
-    result = TrialResult(config=config)
-    D1: list[Transitions] = []  # dynamics data (s_k, a_k, s_{k+1})
-    D2_theta: list[np.ndarray] = []  # response-surface data (theta, J(theta))
-    D2_cost: list[float] = []
-    model = model_factory(config) if config.uses_model else None
-    J_L: ModelCost | None = None
-    noise = draw_common_noise(streams(_NOISE), task.horizon, config.n_particles, task.state_dim)
-    reuse = _check_prefix(prefix, config)
-
-    def observe(theta: np.ndarray, iteration: int, phase: str, **timing) -> IterationRecord:
-        """Algorithm 1, lines 9-11: run theta, add its data to D1 and D2."""
+    """Algorithm 1 with the simulator as the real system: ask, execute, tell."""
+    state = TrialState(
+        config, task=task, rng=rng, prefix=prefix, model_factory=model_factory, batched=batched
+    )
+    task = state.task
+    bar = _progress(config, progress)
+    while not state.done:
+        theta = state.ask()
+        # Lines 9-11: evaluate theta' on the real system (tell adds the data to D1 and D2).
         t0 = time.perf_counter()
         try:
             ro = rollout(task, theta, seed=config.seed)
-            cost, diverged = ro.cost, False
-            D1.append(ro.transitions())
         except SimulationDivergedError as err:
             log.warning("%s; recorded as NaN, penalised in D2 with the worst cost", err)
-            cost, diverged = float("nan"), True
-            if err.partial is not None and len(err.partial):
-                D1.append(err.partial)  # the finite transitions before the divergence
-        D2_theta.append(np.asarray(theta, float))
-        D2_cost.append(cost)  # NaN for a diverged run: penalised when the surface is fitted
-        best = min(
-            [r.best_cost for r in result.records[-1:] if np.isfinite(r.best_cost)]
-            + ([cost] if np.isfinite(cost) else []),
-            default=float("nan"),
-        )
-        record = IterationRecord(
-            iteration=iteration,
-            phase=phase,
-            theta=tuple(float(x) for x in theta),
-            cost=float(cost),
-            best_cost=float(best),
-            model_cost=timing.pop("model_cost", float("nan")),
-            model_cost_se=timing.pop("model_cost_se", float("nan")),
-            model_refit=False,
-            diverged=diverged,
-            n_transitions=sum(len(t) for t in D1),
-            t_rollout=time.perf_counter() - t0,
-            **{k: timing.get(k, 0.0) for k in ("t_model", "t_surface", "t_acquisition")},
-            n_jl=timing.get("n_jl", 0),
-        )
-        result.records.append(record)
-        return record
-
-    def refit_model(iteration: int) -> float:
-        """Algorithm 1, lines 4-5 and 13-14: train f_L on D1 and (re)define J_L."""
-        nonlocal J_L
-        t0 = time.perf_counter()
-        if not D1:
-            raise RuntimeError(
-                "no finite transitions to fit the dynamics model: every rollout so far diverged"
+            state.tell(
+                theta,
+                cost=float("nan"),
+                transitions=err.partial,
+                diverged=True,
+                t_rollout=time.perf_counter() - t0,
             )
-        model.fit(Transitions.concatenate(D1), streams(_MODEL, iteration))
-        if J_L is None or getattr(model, "learns", True):
-            J_L = ModelCost(task, model, noise)  # same common random numbers every refit
-        # (a model that does not learn from D1, e.g. a simulator, keeps J_L and its cache)
-        return time.perf_counter() - t0
+        else:
+            state.tell(
+                theta,
+                cost=ro.cost,
+                transitions=ro.transitions(),
+                t_rollout=time.perf_counter() - t0,
+            )
+        if state.records[-1].iteration > 0:
+            bar.update()
+    bar.close()
+    return state.result
 
-    def mark_refit(t_model: float) -> None:
-        last = result.records[-1]
-        result.records[-1] = _replace(last, model_refit=True, t_model=last.t_model + t_model)
 
-    # Algorithm 1, lines 1-3: sample policies theta ~ N(0, I), run them, fill D1 and D2.
-    for theta in task.sample_theta(streams(_INIT), config.n_init):
-        observe(theta, 0, "init")
-    if not any(np.isfinite(D2_cost)):
-        raise RuntimeError(
-            f"{task.name}: every one of the {config.n_init} initial policies diverged (see the "
-            "warnings above): no cost to learn from; check the task's simulation and policy box"
+@dataclass
+class _Asked:
+    """A policy handed out by :meth:`TrialState.ask` and not yet told."""
+
+    theta: np.ndarray
+    iteration: int
+    phase: str
+    info: dict
+    surface: ResponseSurface | None = None
+    replayed: IterationRecord | None = None
+
+
+class TrialState:
+    """One trial of Algorithm 1 (or a baseline) as a state: :meth:`ask` for the next policy
+    to execute, :meth:`tell` its execution; ``run_trial`` drives it with the simulator as
+    the real system, and :class:`mbmf.asktell.AskTell` with a system you run yourself.
+
+    The state is the paper's: ``D1`` (dynamics data), ``D2`` (policies and their costs),
+    the dynamics model ``f_L`` and ``J_L``, the common random numbers, and the records.
+    The initial policies (Algorithm 1, lines 1-3) are asked like any other; once they are
+    all told the first model is trained (lines 4-5). Each later ask is line 7-8 (the
+    surface and the acquisition; MB's ``argmin J_L``; a random draw for random search),
+    each tell lines 9-14 (the data, and the refit every ``F`` iterations).
+
+    Args: as :func:`run_trial` (``task`` default ``make_task(config.task)``).
+    """
+
+    def __init__(
+        self,
+        config: Config,
+        *,
+        task: Task | None = None,
+        rng: np.random.Generator | None = None,
+        prefix: TrialResult | None = None,
+        model_factory: Callable[[Config], DynamicsModel] | None = None,
+        batched: bool = True,
+    ) -> None:
+        self.task = task if task is not None else make_task(config.task)
+        if rng is not None and prefix is not None:
+            raise ValueError(
+                "prefix= replays a trial of config.seed; it cannot be combined with rng="
+            )
+        entropy = int(rng.integers(2**63)) if rng is not None else config.seed
+        self.config = config
+        self.batched = batched
+        self.streams = _Streams(entropy)
+        if model_factory is None:
+            from mbmf.models import make_model
+
+            model_factory = make_model
+        self.result = TrialResult(config=config)
+        self.D1: list[Transitions] = []  # dynamics data (s_k, a_k, s_{k+1})
+        self.D2_theta: list[np.ndarray] = []  # response-surface data (theta, J(theta))
+        self.D2_cost: list[float] = []
+        self.model = model_factory(config) if config.uses_model else None
+        self.J_L: ModelCost | None = None
+        task = self.task
+        self.noise = draw_common_noise(
+            self.streams(_NOISE), task.horizon, config.n_particles, task.state_dim
         )
-    # Lines 4-5: train the dynamics model on D1 and define J_L.
-    if config.uses_model and not (reuse and K > 0) and _phase(method, 1, K) != "bo":
-        mark_refit(refit_model(0))
-    elif reuse and K > 0:  # the replayed MB iterations carry MB's own model fits
-        src = prefix.records[config.n_init - 1]
-        result.records[-1] = _replace(
-            result.records[-1], model_refit=src.model_refit, t_model=src.t_model
-        )
+        self.prefix = prefix
+        self.reuse = _check_prefix(prefix, config)
+        self.initial = task.sample_theta(self.streams(_INIT), config.n_init)
+        self._asked: _Asked | None = None
 
-    bar = _progress(config, progress)
-    for it in range(1, config.iterations + 1):
-        phase = _phase(method, it, K)
-        if reuse and it <= K:  # MB+MF(K): the first K iterations are MB's, replayed.
-            src = prefix.records[config.n_init - 1 + it]
-            observe(
-                np.asarray(src.theta),
-                it,
-                "mb",
+    # ---------------------------------------------------------------- progress
+    @property
+    def records(self) -> list[IterationRecord]:
+        """The executions told so far."""
+        return self.result.records
+
+    @property
+    def done(self) -> bool:
+        """Whether every execution of the trial (initial policies and iterations) is told."""
+        return len(self.records) >= self.config.n_init + self.config.iterations
+
+    @property
+    def iteration(self) -> int:
+        """The iteration of the next execution: 0 for the initial policies, then 1 ..
+        ``iterations``."""
+        return max(0, len(self.records) - self.config.n_init + 1)
+
+    @property
+    def asked(self) -> np.ndarray | None:
+        """The policy asked and not yet told (``None`` if none)."""
+        return None if self._asked is None else self._asked.theta.copy()
+
+    # ---------------------------------------------------------------- ask
+    def ask(self) -> np.ndarray:
+        """The next policy parameters to execute, ``(d,)``: an initial policy (Algorithm 1,
+        line 1) or the method's proposal (line 8). Asking again before a tell returns the
+        same policy.
+
+        Raises:
+            RuntimeError: the trial is complete.
+        """
+        if self._asked is not None:
+            return self._asked.theta.copy()
+        if self.done:
+            raise RuntimeError(
+                f"the trial is complete: {len(self.records)} executions told "
+                f"({self.config.n_init} initial policies and {self.config.iterations} "
+                "iterations)"
+            )
+        n = len(self.records)
+        if n < self.config.n_init:
+            self._asked = _Asked(self.initial[n], 0, "init", {})
+        else:
+            self._asked = self._propose(self.iteration)
+        return self._asked.theta.copy()
+
+    def _propose(self, it: int) -> _Asked:
+        config, task, streams, J_L = self.config, self.task, self.streams, self.J_L
+        lo, hi = task.theta_low, task.theta_high
+        phase = _phase(config.method, it, config.K)
+        if self.reuse and it <= config.K:  # MB+MF(K): the first K iterations are MB's, replayed.
+            src = self.prefix.records[config.n_init - 1 + it]
+            info = dict(
                 model_cost=src.model_cost,
                 model_cost_se=src.model_cost_se,
                 t_acquisition=src.t_acquisition,
                 n_jl=src.n_jl,
             )
-            if src.model_refit and it < K:
-                result.records[-1] = _replace(
-                    result.records[-1], model_refit=True, t_model=src.t_model
-                )
-            bar.update()
-            continue
+            return _Asked(np.asarray(src.theta), it, "mb", info, replayed=src)
         t_surface = t_acq = 0.0
         n_before = J_L.n_evaluations if J_L is not None else 0
+        surface = None
+        D2_theta, D2_cost = self.D2_theta, self.D2_cost
         if phase == "random":
             # Random search (the tables' reference): a fresh theta ~ N(0, I) in the box.
             theta_new = task.sample_theta(streams(_RANDOM, it), 1)[0]
@@ -358,13 +413,14 @@ def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> T
                 config.direct_maxfun,
                 config.polish,
                 starts=_best_thetas(D2_theta, D2_cost, _N_STARTS),
-                batch=batched,
+                batch=self.batched,
                 rng=streams(_POLISH, it),
             )
             theta_new, t_acq = res.x, time.perf_counter() - t0
         else:
             # Line 7: the response surface on D2, prior mean J_L (MBMF) or constant (MF).
             t0 = time.perf_counter()
+            distribution = phase == "mbmf" and config.prior == "distribution"
             surface = ResponseSurface(
                 lo,
                 hi,
@@ -373,6 +429,7 @@ def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> T
                 lengthscale_prior=bool(config.surface_lengthscale_prior),
                 bounds=config.surface_bounds,
                 warp=config.surface_warp,
+                prior_particles=J_L.particles if distribution else None,
             )
             surface.fit(np.stack(D2_theta), _penalised(D2_cost), streams(_SURFACE, it))
             t_surface = time.perf_counter() - t0
@@ -381,7 +438,7 @@ def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> T
             theta_new, _ = propose(
                 surface,
                 config.direct_maxfun,
-                batch=batched,
+                batch=self.batched,
                 acquisition=config.acquisition,
                 polish=config.polish,
                 starts=_best_thetas(D2_theta, D2_cost, _N_STARTS),
@@ -393,23 +450,157 @@ def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> T
             J_L.evaluate(theta_new) if J_L is not None and phase != "bo" else (np.nan, np.nan)
         )
         n_jl = (J_L.n_evaluations - n_before) if J_L is not None else 0
-        # Lines 9-11: evaluate theta' on the real system, add the data to D1 and D2.
-        observe(
-            theta_new,
-            it,
-            phase,
+        info = dict(
             model_cost=float(jl),
             model_cost_se=float(jl_se),
             t_surface=t_surface,
             t_acquisition=t_acq,
             n_jl=n_jl,
         )
-        # Lines 12-14: every F iterations (MB: every iteration) refit f_L, redefine J_L.
-        if it < config.iterations and _needs_model_after(method, it, K, F):
-            mark_refit(refit_model(it))
-        bar.update()
-    bar.close()
-    return result
+        return _Asked(theta_new, it, phase, info, surface=surface)
+
+    # ---------------------------------------------------------------- tell
+    def tell(
+        self,
+        theta: np.ndarray,
+        *,
+        cost: float,
+        transitions: Transitions | None,
+        diverged: bool = False,
+        t_rollout: float = 0.0,
+    ) -> IterationRecord:
+        """Record the execution of the policy last asked (Algorithm 1, lines 9-14): its
+        cost enters ``D2``, its transitions ``D1``; after the last initial policy the first
+        model is trained (lines 4-5), after an iteration the model is refitted when the
+        method's schedule says so.
+
+        Args:
+            theta: the policy asked (``(d,)``, exactly as :meth:`ask` returned it).
+            cost: ``J(theta)``; NaN for a diverged execution (``diverged``).
+            transitions: its transitions ``(s_k, a_k, s_{k+1})`` (the finite ones before a
+                divergence; ``None`` or empty: none).
+            diverged: the execution failed (penalised in ``D2`` with the worst cost).
+            t_rollout: seconds the execution took (stored with the record).
+
+        Returns:
+            The execution's record (as stored, with ``model_refit`` set).
+
+        Raises:
+            ValueError: nothing was asked, or ``theta`` is not the policy asked.
+        """
+        asked = self._asked
+        if asked is None:
+            raise ValueError(
+                "tell() without a pending ask(): every execution is asked first, and told once"
+            )
+        theta = np.asarray(theta, dtype=float)
+        if theta.shape != asked.theta.shape or not np.array_equal(theta, asked.theta):
+            raise ValueError(
+                f"tell() for a policy that was not asked: the pending policy is "
+                f"{np.round(asked.theta, 6).tolist()}"
+            )
+        config, it, phase = self.config, asked.iteration, asked.phase
+        cost = float(cost)
+        if not np.isfinite(cost) and not diverged:
+            raise ValueError(f"cost {cost} is not finite; an execution that failed is diverged")
+        if transitions is not None and len(transitions):
+            self.D1.append(transitions)  # the finite transitions (before any divergence)
+        self.D2_theta.append(np.asarray(asked.theta, float))
+        self.D2_cost.append(cost)  # NaN for a diverged run: penalised when the surface is fitted
+        records = self.result.records
+        best = min(
+            [r.best_cost for r in records[-1:] if np.isfinite(r.best_cost)]
+            + ([cost] if np.isfinite(cost) else []),
+            default=float("nan"),
+        )
+        info = asked.info
+        record = IterationRecord(
+            iteration=it,
+            phase=phase,
+            theta=tuple(float(x) for x in asked.theta),
+            cost=cost,
+            best_cost=float(best),
+            model_cost=info.get("model_cost", float("nan")),
+            model_cost_se=info.get("model_cost_se", float("nan")),
+            model_refit=False,
+            diverged=bool(diverged),
+            n_transitions=sum(len(t) for t in self.D1),
+            t_rollout=float(t_rollout),
+            **{k: info.get(k, 0.0) for k in ("t_model", "t_surface", "t_acquisition")},
+            n_jl=info.get("n_jl", 0),
+        )
+        records.append(record)
+        self._asked = None
+        method, K = config.method, config.K
+        if it == 0 and len(records) == config.n_init:
+            self._start()
+        elif asked.replayed is not None:  # the replayed MB iterations carry MB's model fits
+            src = asked.replayed
+            if src.model_refit and it < K:
+                self._mark_refit(src.t_model)
+        elif it > 0:
+            # Lines 12-14: every F iterations (MB: every iteration) refit f_L, redefine J_L;
+            # refit="auto" (beyond the paper): when the prior was newly wrong at theta'.
+            if config.refit == "auto" and phase == "mbmf":
+                refit = asked.surface.prior_error(asked.theta, cost) > config.refit_z
+            else:
+                refit = _needs_model_after(method, it, K, config.F)
+            if it < config.iterations and refit:
+                self._mark_refit(self._refit_model(it))
+        return records[-1]
+
+    def _start(self) -> None:
+        """After the initial policies: Algorithm 1, lines 4-5 (train f_L on D1, define J_L)."""
+        config, method, K = self.config, self.config.method, self.config.K
+        if not any(np.isfinite(self.D2_cost)):
+            raise RuntimeError(
+                f"{self.task.name}: every one of the {config.n_init} initial policies diverged "
+                "(see the warnings above): no cost to learn from; check the task's simulation "
+                "and policy box"
+            )
+        if config.uses_model and not (self.reuse and K > 0) and _phase(method, 1, K) != "bo":
+            self._mark_refit(self._refit_model(0))
+        elif self.reuse and K > 0:  # the replayed MB iterations carry MB's own model fits
+            src = self.prefix.records[config.n_init - 1]
+            records = self.result.records
+            records[-1] = _replace(records[-1], model_refit=src.model_refit, t_model=src.t_model)
+
+    def _refit_model(self, iteration: int) -> float:
+        """Algorithm 1, lines 4-5 and 13-14: train f_L on D1 and (re)define J_L."""
+        t0 = time.perf_counter()
+        if not self.D1:
+            raise RuntimeError(
+                "no finite transitions to fit the dynamics model: every rollout so far diverged"
+            )
+        model = self.model
+        model.fit(Transitions.concatenate(self.D1), self.streams(_MODEL, iteration))
+        if self.J_L is None or getattr(model, "learns", True):
+            self.J_L = ModelCost(self.task, model, self.noise)  # same common random numbers
+        # (a model that does not learn from D1, e.g. a simulator, keeps J_L and its cache)
+        return time.perf_counter() - t0
+
+    def _mark_refit(self, t_model: float) -> None:
+        records = self.result.records
+        last = records[-1]
+        records[-1] = _replace(last, model_refit=True, t_model=last.t_model + t_model)
+
+    # ---------------------------------------------------------------- persistence
+    def __getstate__(self) -> dict:
+        """Everything but the task (rebuilt from its registered name) and a pending ask
+        (asked again after a restart: the same policy, from the same state)."""
+        state = dict(self.__dict__)
+        state.pop("task")
+        state["_asked"] = None
+        if self.J_L is not None:  # J_L without its task (a shallow copy: the same cache)
+            state["J_L"] = copy.copy(self.J_L)
+            state["J_L"].task = None
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.task = make_task(self.config.task)
+        if self.J_L is not None:
+            self.J_L.task = self.task
 
 
 def run_task(

@@ -71,6 +71,7 @@ class ModelCost:
         self.n_particles = P
         self.max_rows = int(max_rows)
         self._cache: dict[bytes, tuple[float, float]] | None = {} if cache else None
+        self._particles: dict[bytes, np.ndarray] = {}
         self.n_evaluations = 0
         """Number of ``theta`` actually propagated (cache misses)."""
 
@@ -109,33 +110,50 @@ class ModelCost:
             idx = np.asarray(todo)
             # De-duplicate within the batch too.
             uniq, inverse = np.unique(thetas[idx], axis=0, return_inverse=True)
-            m, s = self._propagate_chunked(uniq)
+            m, s, costs = self._propagate_chunked(uniq)
             mean[idx], se[idx] = m[inverse.ravel()], s[inverse.ravel()]
             if self._cache is not None:
                 for j in range(uniq.shape[0]):
                     self._cache[uniq[j].tobytes()] = (float(m[j]), float(s[j]))
+                    self._particles[uniq[j].tobytes()] = costs[j]
         if single:
             return mean[0], se[0]
         return mean, se
 
+    def particles(self, thetas: np.ndarray) -> np.ndarray:
+        """The particle costs ``c_n(theta) = sum_k l(s_{k+1}^n)`` whose mean is ``J_L``:
+        ``(B, d) -> (B, P)``. With the common random numbers, particle ``n`` of every
+        policy sees the same draws, so the columns pair the policies: their covariance
+        over ``n`` is the model's covariance of the costs of two policies (the
+        distribution prior, :class:`mbmf.surface.ParticleCovariance`). Cached with
+        ``J_L``; a policy whose model rollout diverged has every particle at
+        :data:`DIVERGED_COST` (no variance)."""
+        thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
+        if self._cache is None:
+            return self._propagate_chunked(thetas)[2]
+        self.evaluate(thetas)  # fills the cache where it misses
+        return np.stack([self._particles[t.tobytes()] for t in thetas])
+
     def trajectories(self, theta: np.ndarray) -> np.ndarray:
         """Predicted particle trajectories of one policy: ``(P, T + 1, n)``."""
-        _, _, traj = self._propagate(np.atleast_2d(np.asarray(theta, float)), keep=True)
+        _, _, traj, _ = self._propagate(np.atleast_2d(np.asarray(theta, float)), keep=True)
         return traj[0]
 
     # ----------------------------------------------------------------- internals
-    def _propagate_chunked(self, thetas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _propagate_chunked(self, thetas: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(mean, se, particle costs)``: ``(B,)``, ``(B,)``, ``(B, P)``."""
         per = max(1, self.max_rows // self.n_particles)
-        out_m, out_s = [], []
+        out_m, out_s, out_c = [], [], []
         for i in range(0, thetas.shape[0], per):
-            m, s, _ = self._propagate(thetas[i : i + per])
+            m, s, _, c = self._propagate(thetas[i : i + per])
             out_m.append(m)
             out_s.append(s)
-        return np.concatenate(out_m), np.concatenate(out_s)
+            out_c.append(c)
+        return np.concatenate(out_m), np.concatenate(out_s), np.concatenate(out_c)
 
     def _propagate(
         self, thetas: np.ndarray, keep: bool = False
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
         """Propagate ``(B, d)`` policies x ``P`` particles through the model together.
 
         A model with ``rollout_costs(task, thetas, noise, return_states=...)`` (the
@@ -159,7 +177,8 @@ class ModelCost:
         if np.any(bad):
             log.warning("%d model rollouts diverged; scored as %g", bad.sum(), DIVERGED_COST)
             mean[bad], se[bad] = DIVERGED_COST, 0.0
-        return mean, se, traj
+            total = np.where(bad[:, None], DIVERGED_COST, total)
+        return mean, se, traj, total
 
     def _propagate_model(
         self, thetas: np.ndarray, keep: bool

@@ -232,7 +232,9 @@ def config_of(task: str, label: str, **settings) -> Config:
     expected = {"MB+MF": "K", "MBMF": "F"}.get(method)
     if which != expected:
         raise ParameterError(f"unknown method label {label!r}")
-    extra = {which: int(value)} if which else {}
+    if value == "auto" and which != "F":
+        raise ParameterError(f"unknown method label {label!r}")
+    extra = {"refit": "auto"} if value == "auto" else {which: int(value)} if which else {}
     try:
         return Config(task=task, method=method.lower(), **extra, **settings)
     except ConfigError as err:

@@ -167,12 +167,18 @@ _FAMILY_STYLE = {
 _MARKERS = ("o", "s", "^", "D", "v", "P")
 
 
+_AUTO_ORDER = 10**6
+"""Where ``F=auto`` sorts among the fixed ``F`` (after them)."""
+
+
 def _parse_label(label: str) -> tuple[str | None, int]:
-    """``"MB+MF (K=5)"`` -> ``("mb+mf", 5)``; ``"MF"`` -> ``("mf", 0)``; unknown: ``None``."""
+    """``"MB+MF (K=5)"`` -> ``("mb+mf", 5)``; ``"MF"`` -> ``("mf", 0)``; ``"MBMF (F=auto)"``
+    -> ``("mbmf", _AUTO_ORDER)``; unknown: ``None``."""
     m = LABEL_PATTERN.match(label)
     if m is None:
         return None, 0
-    return m.group(1).lower(), int(m.group(3) or 0)
+    value = m.group(3) or "0"
+    return m.group(1).lower(), _AUTO_ORDER if value == "auto" else int(value)
 
 
 def style(labels: Sequence[str]) -> dict[str, dict]:
@@ -231,7 +237,7 @@ def _label_order(frame: pd.DataFrame) -> list[str]:
     """The frame's labels in the paper's order (MF, MB, MB+MF by K, MBMF by F)."""
     heads = frame.drop_duplicates("label")
     keys = [
-        (_METHOD_ORDER.get(r.method, len(METHODS)), int(r.K), int(r.F), r.label)
+        (_METHOD_ORDER.get(r.method, len(METHODS)), int(r.K), _parse_label(r.label)[1], r.label)
         for r in heads.itertuples()
     ]
     return [k[-1] for k in sorted(keys)]

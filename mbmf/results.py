@@ -124,9 +124,10 @@ def config_key(config: Config, version: str | None = None) -> str:
 
 
 def method_slug(config: Config) -> str:
-    """Folder name of a configuration's method: ``mf``, ``mb``, ``mb+mf-K5``, ``mbmf-F10``."""
+    """Folder name of a configuration's method: ``mf``, ``mb``, ``mb+mf-K5``, ``mbmf-F10``
+    (``mbmf-Fauto`` for the automatic refit rule)."""
     if config.method == "mbmf":
-        return f"mbmf-F{config.F}"
+        return f"mbmf-F{'auto' if config.refit == 'auto' else config.F}"
     if config.method == "mb+mf":
         return f"mb+mf-K{config.K}"
     return config.method

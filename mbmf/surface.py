@@ -32,7 +32,7 @@ from collections.abc import Callable
 import GPy
 import numpy as np
 
-__all__ = ["FixedMean", "ResponseSurface"]
+__all__ = ["FixedMean", "ParticleCovariance", "ResponseSurface"]
 
 log = logging.getLogger(__name__)
 
@@ -73,6 +73,62 @@ class FixedMean(GPy.core.Mapping):
         return np.zeros_like(X)
 
 
+class ParticleCovariance(GPy.kern.Kern):
+    """The model's covariance of the costs of two policies, a GPy kernel with no
+    parameters: ``k(u, u') = cov_n(c_n(u), c_n(u'))`` over the ``P`` Monte-Carlo particles
+    of ``J_L`` (:meth:`mbmf.model_cost.ModelCost.particles`; paired by the common random
+    numbers), ``sum_n (c_n(u) - c(u)) (c_n(u') - c(u')) / (P - 1)`` with ``c`` the
+    particle mean. Added to the surface's kernel by the distribution prior: the surface
+    trusts ``J_L`` less where the model's own predicted costs spread (the paper's footnote
+    to Section 5). Zero with one particle, and for a policy whose particles all agree (a
+    deterministic model), so the prior then reduces to the mean prior exactly.
+
+    Args:
+        fn: ``(B, d) -> (B, P)`` particle costs in the GP's output units, at unit-cube
+            inputs.
+        input_dim: ``d``.
+    """
+
+    def __init__(self, fn: Callable[[np.ndarray], np.ndarray], input_dim: int) -> None:
+        super().__init__(input_dim, None, name="particle_covariance")
+        self.fn = fn
+
+    def __deepcopy__(self, memo: dict) -> ParticleCovariance:
+        # GPy copies the parts of a sum kernel; the copy must call the same ``J_L`` (its
+        # cache and evaluation count), not a deep copy of it and its dynamics model.
+        return ParticleCovariance(self.fn, self.input_dim)
+
+    def deviations(self, X: np.ndarray) -> np.ndarray:
+        """``(B, P)``: ``(c_n - c) / sqrt(P - 1)``, so that ``K = D D'``."""
+        C = np.asarray(self.fn(np.atleast_2d(X)), dtype=float)
+        P = C.shape[1]
+        if P < 2:
+            return np.zeros_like(C)
+        D = (C - C.mean(1, keepdims=True)) / np.sqrt(P - 1)
+        D[np.ptp(C, axis=1) == 0] = 0.0  # all particles equal: exactly no variance
+        return D
+
+    def K(self, X: np.ndarray, X2: np.ndarray | None = None) -> np.ndarray:
+        A = self.deviations(X)
+        return A @ (A if X2 is None else self.deviations(X2)).T
+
+    def Kdiag(self, X: np.ndarray) -> np.ndarray:
+        A = self.deviations(X)
+        return np.einsum("bp,bp->b", A, A)
+
+    def update_gradients_full(self, dL_dK, X, X2=None) -> None:
+        pass  # no parameters
+
+    def update_gradients_diag(self, dL_dKdiag, X) -> None:
+        pass
+
+    def gradients_X(self, dL_dK, X, X2=None) -> np.ndarray:
+        return np.zeros_like(X)  # DIRECT and the polish need no input gradients
+
+    def gradients_X_diag(self, dL_dKdiag, X) -> np.ndarray:
+        return np.zeros_like(X)
+
+
 class ResponseSurface:
     """GP response surface over the policy box, optionally with a prior-mean function.
 
@@ -93,6 +149,9 @@ class ResponseSurface:
         prior_band: clip the prior mean (standardised, warped units) to
             ``[min y - band, max y + band]``; ``None``: :attr:`STANDARD_PRIOR_BAND` with the
             standard bounds, no clipping with the legacy ones; ``inf``: never clip.
+        prior_particles: ``(B, d) -> (B, P)`` the particle costs whose mean is ``prior``
+            (cost units): the distribution prior, whose kernel adds their covariance
+            (:class:`ParticleCovariance`) to the RBF kernel. Needs ``warp="none"``.
     """
 
     LENGTHSCALE_BOUNDS = (0.02, 100.0)
@@ -128,7 +187,10 @@ class ResponseSurface:
         bounds: str = "legacy",
         warp: str = "none",
         prior_band: float | None = None,
+        prior_particles: Callable[[np.ndarray], np.ndarray] | None = None,
     ) -> None:
+        if prior_particles is not None and (prior is None or warp != "none"):
+            raise ValueError("prior_particles needs a prior (J_L) and warp='none'")
         if bounds not in ("legacy", "standard"):
             raise ValueError(f"bounds must be 'legacy' or 'standard'; got {bounds!r}")
         if warp not in ("none", "log"):
@@ -137,6 +199,7 @@ class ResponseSurface:
         self.lower = np.asarray(lower, dtype=float)
         self.upper = np.asarray(upper, dtype=float)
         self.prior = prior
+        self.prior_particles = prior_particles
         self.ard = ard
         self.restarts = int(restarts)
         self.max_iters = int(max_iters)
@@ -169,6 +232,11 @@ class ResponseSurface:
         if self.warp == "log":
             return np.log(np.maximum(J, 0.0) + self.eps)
         return J
+
+    def _particles_unit(self, U: np.ndarray) -> np.ndarray:
+        """The prior's particle costs at unit-cube inputs in standardised units: ``(B, P)``
+        (the offset cancels in their covariance; the scale does not)."""
+        return np.asarray(self.prior_particles(self.from_unit(U)), dtype=float) / self.scale
 
     def _prior_unit(self, U: np.ndarray) -> np.ndarray:
         if self.warp == "none" and not np.isfinite(self.prior_band):
@@ -286,9 +354,12 @@ class ResponseSurface:
         v = 1.0 if legacy else hb["noise"][0] / self.NOISE_REL[0]
         ell0 = np.sqrt(d) if legacy else float(np.clip(np.sqrt(d), *hb["lengthscale"]))
         kern = GPy.kern.RBF(d, ARD=self.ard, lengthscale=ell0, variance=r2)
+        if self.prior_particles is not None:  # the distribution prior: RBF + particle cov
+            kern = GPy.kern.Add([kern, ParticleCovariance(self._particles_unit, d)])
         mf = FixedMean(self._prior_unit, d) if self.prior is not None else None
         noise0 = 1e-3 * v
         gp = GPy.models.GPRegression(U, Y, kern, noise_var=noise0, mean_function=mf)
+        rbf = gp.kern if self.prior_particles is None else gp.kern.parts[0]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             if self.lengthscale_prior:
@@ -297,9 +368,9 @@ class ResponseSurface:
                 # bound; the prior keeps the surface able to generalise. Set before the bounds
                 # (GPy's set_prior would otherwise replace them with a positivity constraint).
                 prior = GPy.priors.LogGaussian(np.sqrt(2.0) + 0.5 * np.log(d), np.sqrt(3.0))
-                gp.kern.lengthscale.set_prior(prior, warning=False)
-            gp.kern.lengthscale.constrain_bounded(*hb["lengthscale"], warning=False)
-            gp.kern.variance.constrain_bounded(*hb["variance"], warning=False)
+                rbf.lengthscale.set_prior(prior, warning=False)
+            rbf.lengthscale.constrain_bounded(*hb["lengthscale"], warning=False)
+            rbf.variance.constrain_bounded(*hb["variance"], warning=False)
             gp.likelihood.variance.constrain_bounded(*hb["noise"], warning=False)
         n_ell = d if self.ard else 1
         starts = [gp.param_array.copy()]
@@ -413,6 +484,33 @@ class ResponseSurface:
             raise RuntimeError("ResponseSurface.predict called before fit")
         mu, var = self.gp.predict_noiseless(np.atleast_2d(U))
         return mu[:, 0], np.sqrt(np.maximum(var[:, 0], 1e-18))
+
+    def prior_error(self, theta: np.ndarray, cost: float) -> float:
+        """The prior's error at a newly observed policy in the units the surface expects
+        it: ``|y - m(u)| / sqrt(variance + noise [+ k_particles(u, u)])``, with ``y`` the
+        observed ``cost`` and ``m`` the prior mean (``J_L``) in the surface's standardised,
+        warped units, and the surface's fitted signal and noise variance (the RBF part of
+        its kernel models exactly ``y - m``; the distribution prior adds the model's own
+        variance of the cost at ``u``). About 1 where the prior errs as it did on the data
+        the surface was fitted to, e.g. by a constant offset the surface has learnt; large
+        where the model is newly wrong (it has not seen where the search went).
+
+        MBMF's automatic refit rule (``Config.refit="auto"``, beyond the paper) refits the
+        dynamics model when it exceeds ``Config.refit_z``. A diverged run (``cost`` not
+        finite) counts as infinitely wrong.
+        """
+        if self.gp is None or self.prior is None:
+            raise RuntimeError("prior_error needs a fitted surface with a prior")
+        if not np.isfinite(cost):
+            return float("inf")
+        U = self.to_unit(np.atleast_2d(theta))
+        m = float(np.ravel(self._prior_unit(U))[0])
+        y = (self._warp(np.asarray([cost], float))[0] - self.offset) / self.scale
+        rbf = self.gp.kern if self.prior_particles is None else self.gp.kern.parts[0]
+        expected = float(rbf.variance[0]) + float(self.gp.likelihood.variance[0])
+        if self.prior_particles is not None:
+            expected += float(self.gp.kern.parts[1].Kdiag(U)[0])
+        return float(abs(y - m) / np.sqrt(expected))
 
     def predict(self, thetas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Posterior mean and std of ``J(theta)`` in cost units: ``(B, d) -> (B,), (B,)``.

@@ -17,6 +17,7 @@ the registered ones and :func:`rollout` for running a policy on the real system.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -61,8 +62,10 @@ class Task:
 
     name: str
     """Short name, e.g. ``"point-mass"``."""
-    make_env: Callable[..., gym.Env]
-    """Factory of the real system; accepts ``render_mode=None`` as keyword."""
+    make_env: Callable[..., gym.Env] | None
+    """Factory of the real system; accepts ``render_mode=None`` as keyword. ``None``: a task
+    description without an environment (:meth:`without_env`), whose executions come from
+    outside (:class:`mbmf.asktell.AskTell`)."""
     horizon: int
     """Number of control steps ``T`` per episode."""
     start_state: np.ndarray
@@ -151,6 +154,12 @@ class Task:
     def n_params(self) -> int:
         """``d = m * p``, the number of policy parameters."""
         return int(np.asarray(self.theta_low).shape[0])
+
+    def without_env(self) -> Task:
+        """This task without its environment: what the learner needs of a system it does
+        not step itself (the running cost, the policy features, the action and parameter
+        bounds, the horizon and the start state), for :class:`mbmf.asktell.AskTell`."""
+        return dataclasses.replace(self, make_env=None, env_kwargs={})
 
     @classmethod
     def from_env(
@@ -448,6 +457,11 @@ def rollout(
     if not np.all(np.isfinite(theta)):
         raise ValueError("theta contains NaN or infinity")
     own_env = env is None
+    if own_env and task.make_env is None:
+        raise ValueError(
+            f"task {task.name!r} has no environment (Task.without_env): its executions come "
+            "from outside, through mbmf.asktell.AskTell"
+        )
     if own_env:
         kwargs = dict(task.env_kwargs)
         if render:

@@ -566,7 +566,73 @@ def examples() -> dict[str, list]:
             ),
             new_code_cell("notebook.final_costs(frame)"),
             new_markdown_cell(EXAMPLE_SHOWS),
-        ]
+        ],
+        "asktell": [
+            new_markdown_cell(
+                "# MBMF on a system you run yourself: ask, execute, tell\n\n"
+                "On a real robot every execution of a policy is an experiment the package "
+                "cannot step. `mbmf.asktell.AskTell` hands out the policy to run next "
+                "(`ask()`: an initial policy, or Algorithm 1's proposal) and takes the "
+                "execution back (`tell(theta, states, actions)`: the visited states and the "
+                "applied actions, from which it computes the cost and trains the dynamics "
+                "model). Here Gymnasium's `Reacher-v5` plays the real system, stepped by "
+                "hand in an explicit loop; the learner sees only the task description "
+                "(`task.without_env()`: the running cost, the policy features, the bounds, "
+                "the horizon, the start state).\n\n"
+                "The study is saved to `examples/results/asktell-reacher.pkl` after every "
+                "tell and resumed from it: stop the loop at any point (or lose the machine) "
+                "and run the cell again, and it goes on where it stopped, asking the same "
+                "policy it would have asked. The committed file holds the finished study, so "
+                "the loop below has nothing left to do; delete the file to run it again "
+                "(about a minute). Driven by the simulator's own rollouts, the same study "
+                "is `run_trial`'s trial record for record (`tests/test_asktell.py`)."
+            ),
+            new_code_cell(
+                "import numpy as np\n\n"
+                "import mbmf\n"
+                "from mbmf.asktell import AskTell\n"
+                "from mbmf.paths import ROOT\n\n\n"
+                "def cost(s):  # l(s), batched (..., 10) -> (...): fingertip to target, squared\n"
+                "    return 100.0 * np.sum(s[..., 8:10] ** 2, axis=-1)\n\n\n"
+                'task = mbmf.Task.from_env("Reacher-v5", horizon=50, cost=cost, name="reacher")\n'
+                "robot = task.make_env()  # the 'real system' (Reacher-v5 from a fixed start)\n"
+                "spec = task.without_env()  # what the learner is given"
+            ),
+            new_markdown_cell(
+                "The user code: ten lines, the loop a robot's script would run (here "
+                "`robot.step` is the experiment)."
+            ),
+            new_code_cell(
+                'study = AskTell(ROOT / "examples" / "results" / "asktell-reacher.pkl", spec, '
+                '"mbmf",\n'
+                '                preset="fast", F=5, iterations=10, seed=0)\n'
+                "while not study.done:\n"
+                "    theta = study.ask()\n"
+                "    states, actions = [robot.reset(seed=0)[0]], []\n"
+                "    for _ in range(spec.horizon):\n"
+                "        actions.append(spec.policy(theta, states[-1]))\n"
+                "        states.append(robot.step(actions[-1])[0])\n"
+                "    study.tell(theta, np.array(states), np.array(actions))"
+            ),
+            new_markdown_cell(
+                "Every execution of the study: the initial policies (iteration 0), then "
+                "MBMF's proposals, the observed cost and the best so far, the model's "
+                "prediction `J_L` of the policy it proposed, and where the dynamics model "
+                "was refitted (every F = 5 iterations):"
+            ),
+            new_code_cell(
+                "import pandas as pd\n\n"
+                "rows = [\n"
+                '    {"iteration": r.iteration, "phase": r.phase, "cost": r.cost, '
+                '"best cost": r.best_cost,\n'
+                '     "J_L": r.model_cost, "refit after": r.model_refit}\n'
+                "    for r in study.result.records\n"
+                "]\n"
+                'print(study.config.label, f"on {spec.name}: final best cost '
+                '{study.result.final_cost:.2f}")\n'
+                "pd.DataFrame(rows).round(2)"
+            ),
+        ],
     }
 
 

@@ -123,6 +123,8 @@ def test_bad_input_is_refused(args, message, tmp_path, capsys):
 def test_non_integer_is_refused_by_argparse(tmp_path, capsys):
     results = tmp_path / "results"
     assert main(run(["--F", "ten"], results)) == 2
+    assert "invalid value 'ten': an integer refit period or 'auto'" in capsys.readouterr().err
+    assert main(run(["--K", "ten"], results)) == 2
     assert "invalid int value" in capsys.readouterr().err
     assert not results.exists()
 

@@ -129,6 +129,8 @@ _OTHER_CHOICE = {  # a value other than the default
     "surface_bounds": "legacy",
     "surface_warp": "log",
     "acquisition": "ei",
+    "refit": "auto",
+    "prior": "distribution",
 }
 
 
@@ -138,6 +140,7 @@ def test_key_depends_on_every_field_and_the_version():
         Config(task="point-mass", method="mb+mf", K=5, seed=0),
     ]
     variants = list(bases) + [bases[0].replace(task="arm-push"), bases[0].replace(method="mb")]
+    bases.append(bases[0].replace(refit="auto"))  # refit_z is used by F=auto
     for base in bases:
         for f in fields(Config):
             value = getattr(base, f.name)
