@@ -167,17 +167,10 @@ class AskTell:
                 recorded then).
         """
         state = self._state
-        asked = state.asked
-        if asked is None:
+        if state.asked is None:  # checked before the states (TrialState.tell checks theta)
             raise AskTellError(
                 "tell() without a pending ask(): ask for a policy first; every execution "
                 "is told once"
-            )
-        theta = np.asarray(theta, dtype=float)
-        if theta.shape != asked.shape or not np.array_equal(theta, asked):
-            raise AskTellError(
-                "tell() for a policy that was not asked: the pending policy is "
-                f"{np.round(asked, 6).tolist()}"
             )
         task = state.task
         T, n, m = task.horizon, task.state_dim, task.action_dim
@@ -231,7 +224,10 @@ class AskTell:
                 transitions = Transitions(S[:k], A[:k], S[1 : k + 1])
         if diverged:
             measured = float("nan")
-        record = state.tell(asked, cost=measured, transitions=transitions, diverged=diverged)
+        try:
+            record = state.tell(theta, cost=measured, transitions=transitions, diverged=diverged)
+        except ValueError as err:  # a policy that was not asked: nothing recorded
+            raise AskTellError(str(err)) from None
         self._save()
         return record
 
