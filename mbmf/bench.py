@@ -895,6 +895,104 @@ def _cpu_count() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 
+TRIAL_PARTS = {"refits": "t_model", "search": "t_acquisition", "surface": "t_surface"}
+"""The per-trial breakdown of :func:`bench_trials`: record field summed over a trial."""
+
+CANDIDATE: dict[str, int | str] = {"gp_stop": "progress", "gp_screen": 25}
+"""The settings :func:`bench_trials` compares against the defaults unless told others (the
+version 0.3 candidates, docs/performance.md)."""
+
+
+def parse_settings(items: list[str]) -> dict[str, int | str]:
+    """``["gp_stop=progress", "n_particles=4"]`` -> Config settings (ints where a field is
+    an int); a :class:`mbmf.config.ConfigError` names a wrong field or value."""
+    from dataclasses import fields
+
+    from mbmf.config import ConfigError
+
+    types = {f.name: f.type for f in fields(Config)}
+    out: dict[str, int | str] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or name not in types:
+            raise ConfigError(f"expected FIELD=VALUE with a Config field; got {item!r}")
+        out[name] = int(value) if types[name] in ("int", int) else value
+    Config(**out)  # checks the values
+    return out
+
+
+def bench_trials(
+    tasks: tuple[str, ...] = ("point-mass", "arm-push"),
+    methods: tuple[str, ...] = ("mb", "mbmf"),
+    seed: int = 100,
+    candidate: dict | None = None,
+    iterations: dict[str, int] | None = None,
+    log=print,
+    base: dict | None = None,
+) -> dict:
+    """Whole trials at the default settings against ``candidate`` (:data:`CANDIDATE`), one
+    after the other on the same seed (a design seed), so that both sides see the same
+    machine: per side the seconds of the refits, the policy searches and the surface fits
+    summed over the trial (:data:`TRIAL_PARTS`), the total and the final best cost. MBMF
+    runs with ``F=1`` (its refit every iteration, the most model work). ``iterations``:
+    per task (default the paper's); ``base``: settings of both sides (tests: small ones)."""
+    from mbmf.experiments import PAPER
+
+    candidate = CANDIDATE if candidate is None else candidate
+    out: dict = {"seed": seed, "candidate": dict(candidate), "trials": {}}
+    for task_name in tasks:
+        its = (iterations or {}).get(task_name, PAPER[task_name].iterations)
+        for method in methods:
+            row = {}
+            for side, settings in (("default", {}), ("candidate", candidate)):
+                cfg = Config(
+                    task=task_name,
+                    method=method,
+                    F=1,
+                    iterations=its,
+                    seed=seed,
+                    **{**(base or {}), **settings},
+                )
+                t0 = time.process_time()
+                res = run_trial(cfg)
+                cpu = time.process_time() - t0
+                parts = {
+                    name: float(sum(getattr(r, field) for r in res.records))
+                    for name, field in TRIAL_PARTS.items()
+                }
+                row[side] = {**parts, "total": cpu, "final_cost": float(res.final_cost)}
+                row[side]["config"] = cfg.to_dict()
+            name = f"{task_name} {Config(method=method).label.split(' ')[0]}"
+            out["trials"][name] = row
+            d, c = row["default"], row["candidate"]
+            log(
+                f"{name}: total {d['total']:.0f} s -> {c['total']:.0f} s "
+                f"({d['total'] / c['total']:.2f}x), refits {d['refits']:.0f} -> "
+                f"{c['refits']:.0f} s, search {d['search']:.0f} -> {c['search']:.0f} s, "
+                f"final cost {d['final_cost']:.2f} -> {c['final_cost']:.2f}"
+            )
+    return out
+
+
+def trials_markdown(r: dict) -> str:
+    """The table of :func:`bench_trials`."""
+    cand = ", ".join(f"`{k}={v}`" for k, v in r["candidate"].items())
+    lines = [
+        f"Whole trials, design seed {r['seed']}, one BLAS thread, CPU seconds (default "
+        f"settings -> {cand}):",
+        "",
+        "| trial | refits | search | surface | total | ratio | final cost |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, row in r["trials"].items():
+        d, c = row["default"], row["candidate"]
+        cells = [f"{d[k]:.0f} -> {c[k]:.0f}" for k in (*TRIAL_PARTS, "total")]
+        ratio = d["total"] / c["total"]
+        cost = f"{d['final_cost']:.2f} -> {c['final_cost']:.2f}"
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {ratio:.2f}x | {cost} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m mbmf.bench",
@@ -910,7 +1008,40 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="only the dynamics-model fits, GPy's optimiser against the numpy VFE fit",
     )
+    parser.add_argument(
+        "--trials",
+        action="store_true",
+        help="only whole trials (MB, MBMF F=1, both tasks): the defaults against a candidate",
+    )
+    parser.add_argument(
+        "--candidate",
+        nargs="+",
+        metavar="FIELD=VALUE",
+        help=f"--trials: the candidate settings (default {CANDIDATE})",
+    )
+    parser.add_argument("--seed", type=int, default=100, help="--trials: the (design) seed")
+    parser.add_argument("--task", action="append", help="--trials: a task (repeatable)")
     args = parser.parse_args(argv)
+    if args.trials:
+        from mbmf.config import ConfigError
+
+        try:
+            candidate = parse_settings(args.candidate) if args.candidate else CANDIDATE
+        except ConfigError as err:
+            parser.error(f"--candidate: {err}")
+        with threadpool_limits(limits=1, user_api="blas"):
+            r = bench_trials(
+                tuple(args.task or ("point-mass", "arm-push")),
+                seed=args.seed,
+                candidate=candidate,
+                log=lambda line: print(line, flush=True),
+            )
+        r["machine"] = machine_info()
+        print(trials_markdown(r))
+        if args.json:
+            args.json.write_text(json.dumps(r, indent=2) + "\n")
+            print(f"wrote {args.json}")
+        return 0
     if args.from_json and not args.from_json.is_file():
         parser.error(f"--from-json: no such file: {args.from_json}")
     if args.refit_only:

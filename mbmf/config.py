@@ -47,6 +47,8 @@ KEYED_IF_CHANGED: dict[str, int | str] = {
     "refit": "period",
     "refit_z": 3,
     "prior": "mean",
+    "gp_stop": "budget",
+    "gp_screen": 0,
 }
 """Fields added after results were first stored, each with the value every trial had before
 the field existed. A field enters a trial's store key (:func:`mbmf.results.config_key`) only
@@ -65,6 +67,9 @@ V01_SETTINGS: dict[str, int | str] = {
 }
 """The defaults of version 0.1 where they differ from today's (0.2.0 made the ``revised``
 settings the defaults): the settings of the 0.1.0 paper set."""
+
+GP_STOP_RULES = ("budget", "progress")
+"""The names of :data:`mbmf.models.gp.STOP_RULES` (``Config.gp_stop``)."""
 
 NEUTRAL: dict[str, int | str] = {"n_particles": 20, "direct_maxfun": 500, **KEYED_IF_CHANGED}
 """What a field a trial does not use is set to (:func:`_normalise_unused`): its version-0.1
@@ -201,6 +206,15 @@ class Config:
     gp_mean: str = "zero"
     """Prior mean of the dynamics GPs: ``"zero"`` or ``"linear"`` (a least-squares linear map
     of ``(s, a)`` to the state change; the GPs model what it leaves)."""
+    gp_stop: str = "budget"
+    """When each L-BFGS-B run of the numpy dynamics fit stops: ``"budget"`` (after its 200
+    iterations, the 0.2 behaviour) or ``"progress"`` (also once the bound has gained less
+    than 1e-4 per training point over 10 iterations; :data:`mbmf.models.gp.STOP_RULES`).
+    Version 0.3 candidate (docs/performance.md)."""
+    gp_screen: int = 0
+    """Numpy dynamics fit: if positive, every start runs this many iterations and only the
+    best continues to the full budget; 0 (the 0.2 behaviour): every start runs it all.
+    Version 0.3 candidate (docs/performance.md)."""
     surface_bounds: str = "standard"
     """Hyperparameter bounds of the response surface: ``"legacy"`` (the 0.1 bounds) or
     ``"standard"`` (bounds for standardised costs on the unit cube, docs/method.md; the
@@ -270,6 +284,8 @@ class Config:
             )
         _one_of(self, "gp_refit", ("warm", "best"))
         _one_of(self, "gp_mean", ("zero", "linear"))
+        _one_of(self, "gp_stop", GP_STOP_RULES)
+        _at_least(self, "gp_screen", 0)
         _one_of(self, "surface_bounds", ("legacy", "standard"))
         _one_of(self, "surface_warp", ("none", "log"))
         _one_of(self, "acquisition", ("ei", "logei"))
@@ -337,7 +353,7 @@ class Config:
 
 _GP_FIELDS = ("gp_max_points", "gp_inducing", "gp_restarts", "gp_fit")
 """Settings of the learned GP model (stored with their defaults when no GP is learned)."""
-_NEW_GP_FIELDS = ("gp_refit", "gp_mean")
+_NEW_GP_FIELDS = ("gp_refit", "gp_mean", "gp_stop", "gp_screen")
 _SEARCH_FIELDS = ("surface_bounds", "surface_warp", "acquisition", "polish")
 _MBMF_FIELDS = ("refit", "refit_z", "prior")
 

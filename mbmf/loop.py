@@ -224,7 +224,8 @@ def first_model_cost(config: Config, thetas: np.ndarray, *, task: Task | None = 
 def dynamics_model(cfg: Config, cls: type[GPDynamics] = GPDynamics) -> GPDynamics:
     """The trials' dynamics model for ``cfg`` (the default ``model_factory``): one GP per
     state dimension (Section 6.2) with the configuration's data bound, restarts, inducing
-    inputs, fit, refit starts (``gp_refit``) and prior mean (``gp_mean``); ``cls`` a subclass
+    inputs, fit, refit starts (``gp_refit``), prior mean (``gp_mean``) and the fit's stop
+    and screening of starts (``gp_stop``, ``gp_screen``); ``cls`` a subclass
     of :class:`GPDynamics` to build instead."""
     return cls(
         max_points=cfg.gp_max_points,
@@ -233,6 +234,8 @@ def dynamics_model(cfg: Config, cls: type[GPDynamics] = GPDynamics) -> GPDynamic
         fit_backend=cfg.gp_fit,
         refit=cfg.gp_refit,
         mean=cfg.gp_mean,
+        stop=cfg.gp_stop,
+        screen=cfg.gp_screen,
     )
 
 

@@ -126,3 +126,52 @@ def test_bench_iterations_without_zeroing_gives_the_same_trial(monkeypatch):
     assert t["mbmf, no zeroing"]["identical"] is True
     for parts in t.values():
         assert parts["n_jl"] > 0
+
+
+def test_bench_trials_compares_whole_trials_and_their_breakdown():
+    from conftest import TINY
+
+    from mbmf.bench import bench_trials, trials_markdown
+    from mbmf.config import Config
+    from mbmf.loop import run_trial
+
+    small = {k: v for k, v in TINY.items() if k != "iterations"}
+    small.update(gp_max_points=60, gp_inducing=10)
+    lines = []
+    r = bench_trials(
+        ("point-mass",),
+        ("mb",),
+        seed=101,
+        candidate={"gp_stop": "progress", "gp_screen": 5},
+        iterations={"point-mass": 2},
+        base=small,
+        log=lines.append,
+    )
+    row = r["trials"]["point-mass MB"]
+    for side in ("default", "candidate"):
+        parts = row[side]
+        assert 0 < parts["refits"] and 0 < parts["search"]
+        assert parts["surface"] == 0.0  # MB fits no response surface
+        # The candidate side is the trial of its settings: its final cost re-runs.
+        cfg = Config(**parts["config"])
+        rerun = run_trial(cfg)
+        assert rerun.final_cost == parts["final_cost"]
+    assert row["candidate"]["config"]["gp_stop"] == "progress"
+    assert row["default"]["config"]["gp_stop"] == "budget"
+    assert len(lines) == 1 and lines[0].startswith("point-mass MB: total")
+    table = trials_markdown(r)
+    assert "| point-mass MB |" in table and "`gp_screen=5`" in table
+
+
+def test_bench_candidate_settings_are_checked():
+    from mbmf.bench import parse_settings
+    from mbmf.config import ConfigError
+
+    assert parse_settings(["gp_stop=progress", "n_particles=4"]) == {
+        "gp_stop": "progress",
+        "n_particles": 4,
+    }
+    with pytest.raises(ConfigError, match="expected FIELD=VALUE"):
+        parse_settings(["particles=4"])
+    with pytest.raises(ConfigError, match="gp_stop must be one of"):
+        parse_settings(["gp_stop=never"])

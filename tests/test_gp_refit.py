@@ -66,9 +66,9 @@ def _record_starts(monkeypatch) -> list[tuple[np.ndarray, int]]:
 
     calls, real = [], V.fit_vfe
 
-    def recording(h0, X, y, Z, bounds, max_iters):
+    def recording(h0, X, y, Z, bounds, max_iters, **kw):
         calls.append((np.array(h0), max_iters, bounds))
-        return real(h0, X, y, Z, bounds, max_iters)
+        return real(h0, X, y, Z, bounds, max_iters, **kw)
 
     monkeypatch.setattr(V, "fit_vfe", recording)
     return calls

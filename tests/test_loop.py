@@ -250,6 +250,15 @@ def test_config_normalises_unused_fields_and_labels():
     assert Config(method="mf", F=10, K=4).F == 1
     assert Config(method="MBMF", F=10).label == "MBMF (F=10)"
     assert Config(method="mb+mf", K=5).label == "MB+MF (K=5)"
+    # The dynamics fit's stop and screen are unused where no GP is learned.
+    fit = {"gp_stop": "progress", "gp_screen": 25}
+    assert Config(method="mf", **fit).gp_stop == "budget"
+    assert Config(method="mb", model="oracle", **fit).gp_screen == 0
+    assert Config(method="mb", **fit).gp_stop == "progress"
+    with pytest.raises(ConfigError, match="gp_stop must be one of budget, progress; got 'x'"):
+        Config(gp_stop="x")
+    with pytest.raises(ConfigError, match="gp_screen"):
+        Config(gp_screen=-1)
 
 
 @pytest.mark.parametrize("method", ["mb", "mbmf"])

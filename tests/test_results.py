@@ -131,6 +131,7 @@ _OTHER_CHOICE = {  # a value other than the default
     "acquisition": "ei",
     "refit": "auto",
     "prior": "distribution",
+    "gp_stop": "progress",
 }
 
 

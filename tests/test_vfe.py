@@ -142,3 +142,68 @@ def test_numpy_fit_switches_to_sparse_once_the_data_exceed_the_inducing_inputs()
     mean_ref, var_ref = model.predict_gpy(S[:20], A[:20])
     np.testing.assert_allclose(mean, mean_ref, rtol=1e-6, atol=1e-6 * float(model.y_std.min()))
     np.testing.assert_allclose(var, var_ref, rtol=1e-4, atol=1e-9)  # round-off near the floor
+
+
+def test_the_progress_stop_truncates_the_same_iterates_and_keeps_the_bound():
+    # The stop on the bound's progress (Config.gp_stop="progress") runs the iterates of the
+    # fit without it up to its stop, and it stops where the bound has flattened.
+    X, y, Z, _, _ = _data(5)
+    D = X.shape[1]
+    start = np.array([1.0, *[1.0] * D, 1e-2])
+    bounds = [G._BEST_VARIANCE_BOUNDS, *[G._BEST_LENGTHSCALE_BOUNDS] * D, G._BEST_NOISE_BOUNDS]
+    full, stopped = [], []
+    h_full, F_full = fit_vfe(start, X, y, Z, bounds, 200, trace=full)
+    window, gain = G.STOP_RULES["progress"]
+    h, F = fit_vfe(
+        start, X, y, Z, bounds, 200, stop_window=window, stop_gain=gain * len(X), trace=stopped
+    )
+    assert window < len(stopped) < len(full)
+    assert stopped == full[: len(stopped)]  # the same iterates, bit for bit
+    assert stopped[-1][1] - stopped[-1 - window][1] < gain * len(X)  # flat when it stopped
+    assert all(
+        b - a >= gain * len(X)
+        for (_, a), (_, b) in zip(stopped[: -window - 1], stopped[window:-1], strict=True)
+    )
+    assert F == pytest.approx(stopped[-1][1], rel=1e-12)
+    assert F >= F_full - 1e-3 * abs(F_full)
+    # The bound evaluations so far are counted: increasing, at most the budget.
+    evals = [n for n, _ in full]
+    assert evals == sorted(evals) and evals[-1] <= 200
+
+
+def test_screened_starts_give_each_start_the_screen_then_continue_the_best(monkeypatch):
+    X, y, Z, _, _ = _data(6, N=200)
+    D = X.shape[1]
+    calls, real = [], fit_vfe
+
+    def recording(h0, X, y, Z, bounds, max_iters, **kw):
+        out = real(h0, X, y, Z, bounds, max_iters, **kw)
+        calls.append((np.array(h0), max_iters, out))
+        return out
+
+    monkeypatch.setattr("mbmf.models.vfe.fit_vfe", recording)
+    start = np.array([1.0, *[1.0] * D, 1e-2])
+    rng = np.random.default_rng(0)
+    h, F = G._optimise_numpy(X, y, Z, start, 2, 100, rng, bounds=G._BEST_BOUNDS, screen=20)
+    assert [it for _, it, _ in calls] == [20, 20, 20, 80]
+    screened = [out[1] for _, _, out in calls[:3]]
+    best = calls[int(np.argmax(screened))][2][0]
+    np.testing.assert_allclose(calls[3][0], G._clip_to_bounds(best, D, G._BEST_BOUNDS))
+    assert calls[3][2][1] >= max(screened)  # the continuation only climbs
+    # What is returned is the continuation's optimum kept strictly inside the bounds.
+    assert F == pytest.approx(vfe_bound(np.log(h), X, y, Z)[0], rel=1e-12)
+    assert F == pytest.approx(calls[3][2][1], rel=1e-5)
+    # The screen at or above the budget, or a single start, is no screen.
+    calls.clear()
+    G._optimise_numpy(X, y, Z, start, 0, 100, np.random.default_rng(0), screen=20)
+    assert [it for _, it, _ in calls] == [100]
+
+
+def test_stop_and_screen_are_checked():
+    with pytest.raises(ValueError, match="stop must be one of budget, progress"):
+        GPDynamics(stop="early")
+    with pytest.raises(ValueError, match="screen must be at least 0"):
+        GPDynamics(screen=-1)
+    from mbmf.config import GP_STOP_RULES
+
+    assert tuple(G.STOP_RULES) == GP_STOP_RULES

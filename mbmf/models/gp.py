@@ -52,6 +52,15 @@ _LEGACY_BOUNDS = (_VARIANCE_BOUNDS, _LENGTHSCALE_BOUNDS, _NOISE_BOUNDS)
 _BEST_BOUNDS = (_BEST_VARIANCE_BOUNDS, _BEST_LENGTHSCALE_BOUNDS, _BEST_NOISE_BOUNDS)
 """``(signal variance, lengthscale, noise)`` bounds of ``refit="warm"`` and ``"best"``."""
 
+STOP_RULES: dict[str, tuple[int, float]] = {
+    "budget": (0, 0.0),
+    "progress": (10, 1e-4),
+}
+"""When an L-BFGS-B run of the numpy dynamics fit stops besides its iteration budget
+(``GPDynamics(stop=...)``, ``Config.gp_stop``): ``(window, gain)``, stop once the bound has
+risen by less than ``gain`` per training point over the last ``window`` iterations
+(:func:`mbmf.models.vfe.fit_vfe`). ``"budget"`` (no such stop) is the 0.2 behaviour."""
+
 _AT_BOUND = 1e-2
 """A hyperparameter within this relative distance (in log) of a bound is "at" it (logged)."""
 
@@ -326,6 +335,10 @@ class GPDynamics:
             state change, fitted on all transitions at each fit; the GPs are fitted to what it
             leaves (their hyperparameters and likelihood are those of the residual GPs) and
             every prediction adds it back.
+        stop: the numpy sparse fit's stop besides the iteration budget, a rule of
+            :data:`STOP_RULES` (``"budget"``: none, the 0.2 behaviour; ``"progress"``).
+        screen: numpy sparse fit: if positive, every start runs this many iterations and
+            only the best continues to the full budget (0: every start runs it all).
     """
 
     def __init__(
@@ -339,7 +352,14 @@ class GPDynamics:
         fit_backend: str = "gpy",
         refit: str = "warm",
         mean: str = "zero",
+        stop: str = "budget",
+        screen: int = 0,
     ) -> None:
+        if stop not in STOP_RULES:
+            raise ValueError(f"stop must be one of {', '.join(STOP_RULES)}, got {stop!r}")
+        if screen < 0:
+            raise ValueError(f"screen must be at least 0, got {screen}")
+        self.stop, self.screen = stop, int(screen)
         if fit_backend not in ("gpy", "numpy"):
             raise ValueError(f"fit_backend must be 'gpy' or 'numpy', got {fit_backend!r}")
         if refit not in ("warm", "best"):
@@ -447,7 +467,17 @@ class GPDynamics:
             try:
                 iters = self.max_iters if first or best_mode else self.refit_max_iters
                 best, ll = _optimise_numpy(
-                    X, Y[:, i], Z, start, n_restarts, iters, rng, also=also, bounds=self.bounds
+                    X,
+                    Y[:, i],
+                    Z,
+                    start,
+                    n_restarts,
+                    iters,
+                    rng,
+                    also=also,
+                    bounds=self.bounds,
+                    stop=self.stop,
+                    screen=self.screen,
                 )
             except (np.linalg.LinAlgError, ValueError, FloatingPointError) as err:
                 best = None
@@ -647,26 +677,44 @@ def _optimise_numpy(
     *,
     also: list[np.ndarray] = (),
     bounds=_LEGACY_BOUNDS,
+    stop: str = "budget",
+    screen: int = 0,
 ) -> tuple[np.ndarray | None, float]:
     """:func:`_optimise_with_restarts` for ``backend="numpy"`` on arrays: the same starts
     (the same draws from ``rng``), each maximised by :func:`mbmf.models.vfe.fit_vfe`;
-    returns the best ``(h, bound)`` (``(None, -inf)`` if every start failed)."""
+    returns the best ``(h, bound)`` (``(None, -inf)`` if every start failed).
+
+    ``stop`` names a rule of :data:`STOP_RULES` (``"budget"``: every start runs its
+    ``max_iters``). ``screen > 0``: every start runs ``screen`` iterations, then only the
+    best of them continues, for the rest of the ``max_iters``."""
     from mbmf.models.vfe import fit_vfe, vfe_bound
 
     D = X.shape[1]
     per_param = [bounds[0], *[bounds[1]] * D, bounds[2]]
+    window, gain = STOP_RULES[stop]
+    rule = {"stop_window": window, "stop_gain": gain * len(X)} if window else {}
     starts = [np.asarray(start, float), *[np.asarray(p, float) for p in also]]
     starts += [_random_start(rng, D) for _ in range(restarts)]
-    best, best_ll = None, -np.inf
-    for p in starts:
+    screening = 0 < screen < max_iters and len(starts) > 1
+    first_iters = screen if screening else max_iters
+
+    def run(p, iters):
         try:
             with np.errstate(all="ignore"), warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                h, ll = fit_vfe(_clip_to_bounds(p, D, bounds), X, y, Z, per_param, max_iters)
+                return fit_vfe(_clip_to_bounds(p, D, bounds), X, y, Z, per_param, iters, **rule)
         except (np.linalg.LinAlgError, ValueError, FloatingPointError) as err:
             log.debug("GP restart failed: %s", err)
-            continue
-        if np.isfinite(ll) and ll > best_ll:
+            return None, -np.inf
+
+    best, best_ll = None, -np.inf
+    for p in starts:
+        h, ll = run(p, first_iters)
+        if h is not None and np.isfinite(ll) and ll > best_ll:
+            best, best_ll = h, ll
+    if screening and best is not None:
+        h, ll = run(best, max_iters - screen)
+        if h is not None and np.isfinite(ll) and ll >= best_ll:
             best, best_ll = h, ll
     if best is not None:
         kept = _clip_to_bounds(best, D, bounds)  # strictly inside, for the next warm start

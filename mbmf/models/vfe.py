@@ -153,11 +153,22 @@ def fit_vfe(
     Z: np.ndarray,
     bounds: list[tuple[float, float]],
     max_iters: int,
+    *,
+    stop_window: int = 0,
+    stop_gain: float = 0.0,
+    trace: list[tuple[int, float]] | None = None,
 ) -> tuple[np.ndarray, float]:
     """Maximise the bound from ``h0`` within ``bounds`` (of ``h``), as GPy does: L-BFGS-B on
     unconstrained ``x`` with ``h = lo + (hi - lo) / (1 + exp(-x))`` (GPy's ``Logistic``
     transform of a bounded parameter) with the same limits (``max_iters`` iterations and
     evaluations) and tolerances, so the steps are those of GPy's own fit up to round-off.
+
+    Args:
+        stop_window, stop_gain: if ``stop_window > 0``, also stop once the bound has risen
+            by less than ``stop_gain`` over the last ``stop_window`` iterations (a stop on
+            the bound's progress; :data:`mbmf.models.gp.STOP_RULES`). The iterates up to
+            the stop are those of the run without it.
+        trace: if given, ``(evaluations so far, bound)`` is appended at every iteration.
 
     Returns:
         ``(h, F)``: the hyperparameters found and their bound.
@@ -166,18 +177,38 @@ def fit_vfe(
     h0 = np.clip(np.asarray(h0, dtype=float), lo + 1e-12 * (hi - lo), hi - 1e-12 * (hi - lo))
     u0 = (h0 - lo) / (hi - lo)
     x0 = np.log(u0) - np.log1p(-u0)
+    nfev = [0]
 
     def to_h(x):
         return lo + (hi - lo) / (1.0 + np.exp(-x))
 
     def objective(x):
+        nfev[0] += 1
         h = to_h(x)
         F, g_log = vfe_bound(np.log(h), X, y, Z)
         dh_dx = (h - lo) * (hi - h) / (hi - lo)
         return -F, -(g_log / h) * dh_dx
 
+    history: list[float] = []
+
+    def callback(intermediate_result):
+        history.append(-float(intermediate_result.fun))
+        if trace is not None:
+            trace.append((nfev[0], history[-1]))
+        w = int(stop_window)
+        if w > 0 and len(history) > w and history[-1] - history[-1 - w] < stop_gain:
+            raise StopIteration
+
     # GPy (paramz) caps both the iterations and the evaluations at max_iters.
     options = {"maxiter": int(max_iters), "maxfun": int(max_iters)}
-    res = minimize(objective, x0, jac=True, method="L-BFGS-B", options=options)
+    watch = trace is not None or stop_window > 0
+    res = minimize(
+        objective,
+        x0,
+        jac=True,
+        method="L-BFGS-B",
+        options=options,
+        callback=callback if watch else None,
+    )
     h = np.clip(to_h(res.x), lo, hi)
     return h, float(-res.fun)
