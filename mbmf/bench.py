@@ -482,9 +482,9 @@ def bench_refit(
         out[backend]["first_fit_log_likelihood"] = first.log_likelihood
     for n in range(4, n_rollouts + 1):
         data = Transitions.concatenate(parts[:n])
-        start = [p.copy() for p in models["gpy"]._params]
+        start = models["gpy"].hyperparameters
         for backend, model in models.items():
-            model._params = [p.copy() for p in start]
+            model.warm_start(start)
             t0 = time.perf_counter()
             info = model.fit(data, np.random.default_rng(n))
             out[backend]["refit_times"].append(time.perf_counter() - t0)

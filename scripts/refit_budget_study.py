@@ -36,6 +36,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+import mbmf.models.gp as G  # noqa: E402
 import mbmf.models.vfe as V  # noqa: E402
 from mbmf.config import Config, preset_settings  # noqa: E402
 from mbmf.loop import dynamics_model  # noqa: E402
@@ -47,9 +48,15 @@ ITERATIONS = {"point-mass": 25, "arm-push": 20}
 SNAPSHOTS = {"point-mass": (8, 13, 18, 23, 28), "arm-push": (8, 13, 18, 23)}
 """After which rollout (3 initial ones included) the model is refitted."""
 
+STUDY_RULES = {"progress 1e-3": (10, 1e-3), "progress 1e-5": (10, 1e-5)}
+"""Stop rules measured besides :data:`mbmf.models.gp.STOP_RULES` (``"progress"``: 10
+iterations, 1e-4 per training point): a looser and a stricter gain."""
+
 VARIANTS: dict[str, dict] = {
     "budget": {},
     "progress": {"stop": "progress"},
+    "progress 1e-3": {"stop": "progress 1e-3"},
+    "progress 1e-5": {"stop": "progress 1e-5"},
     "screen 25": {"screen": 25},
     "screen 50": {"screen": 50},
     "screen 25 + progress": {"screen": 25, "stop": "progress"},
@@ -88,12 +95,13 @@ class Counter:
         return self.real(*a, **kw)
 
 
-def nrmse(model, data: Transitions) -> float:
-    """One-step error: RMSE of the predicted next state per dimension over the std of the
-    true state change, averaged over dimensions."""
+def nrmse(model, data: Transitions, train: Transitions) -> float:
+    """One-step error on ``data``: RMSE of the predicted next state per dimension over the
+    std of the state change in the training data ``train`` (a held-out rollout may leave a
+    dimension unchanged, e.g. the arm's box untouched), averaged over dimensions."""
     mean, _ = model.predict(data.states, data.actions)
     err = np.sqrt(((mean - data.next_states) ** 2).mean(0))
-    scale = np.maximum((data.next_states - data.states).std(0), 1e-12)
+    scale = np.maximum((train.next_states - train.states).std(0), 1e-12)
     return float((err / scale).mean())
 
 
@@ -127,7 +135,7 @@ def study(task_name: str, seeds: range, counter: Counter) -> list[dict]:
                         "lml": info.log_likelihood,
                         "evals": counter.n,
                         "seconds": time.process_time() - t0,
-                        "nrmse": nrmse(model, held),
+                        "nrmse": nrmse(model, held, data),
                     }
                 )
     return rows
@@ -169,6 +177,7 @@ def main() -> None:
         p.error("design seeds only (100-129): the paper seeds 0-29 are for reporting")
     counter = Counter()
     V.vfe_bound = counter
+    G.STOP_RULES.update(STUDY_RULES)
     rows = []
     for task in a.task or ["point-mass", "arm-push"]:
         rows += study(task, range(*a.seeds), counter)

@@ -2,13 +2,15 @@
 
     python scripts/results_tables.py --trials 4                  # 0.2.0 against 0.1.0, seeds 0-3
     python scripts/results_tables.py --version 0.1.0 --against 0.1.0 --trials 30
+    python scripts/results_tables.py --trials 30 --markdown      # the README's table
 
 For each configuration: the final best cost (mean ± std over the seeds) in ``--version``
 and in ``--against``, and in ``--version`` the paired difference against MB and against
 random search (mean ± SE over the seeds, :func:`mbmf.experiments.paired_differences`); then
 the compute of the stored trials (sum of their ``compute_seconds``). Nothing is computed:
 every trial must be stored (a partial set is read on the seeds it has complete, ``mbmf
-status`` says which).
+status`` says which). ``--markdown`` prints one Markdown table per task instead, with the
+paper's Table 1 or 2 beside (:data:`mbmf.plots.PAPER_TABLES`), as in the README.
 """
 
 from __future__ import annotations
@@ -19,11 +21,32 @@ import mbmf
 from mbmf import notebook
 from mbmf.config import preset_settings
 from mbmf.experiments import PAPER, paired_differences
+from mbmf.plots import PAPER_TABLES
 from mbmf.results import ResultStore
 
 
 def _pm(mean: float, spread: float) -> str:
     return f"{mean:6.2f} ± {spread:5.2f}"
+
+
+def _markdown(task, labels, a, mine, theirs, vs_mb, vs_random) -> None:
+    paper = PAPER_TABLES[task]
+    print(
+        f"\n| {task}, {paper.iterations} it. | {a.version} | {a.against} | paper (Table "
+        f"{paper.number}) | {a.version} vs MB, paired | {a.version} vs Random, paired |"
+    )
+    print("|---|---|---|---|---|---|")
+    for lab in labels:
+        cells = [f"{mine.loc[lab, 'mean']:.2f} ± {mine.loc[lab, 'std']:.2f}"]
+        cells.append(f"{theirs.loc[lab, 'mean']:.2f} ± {theirs.loc[lab, 'std']:.2f}")
+        ref = paper.rows.get(lab)
+        cells.append(f"{ref[0]:.2f} ± {ref[1]:.2f}" if ref else "")
+        for table in (vs_mb, vs_random):
+            if lab in table.index:
+                cells.append(f"{table.loc[lab, 'final']:+.2f} ± {table.loc[lab, 'final_se']:.2f}")
+            else:
+                cells.append("")
+        print(f"| {lab.replace(' (', ' ').replace(')', '')} | " + " | ".join(cells) + " |")
 
 
 def main() -> None:
@@ -32,6 +55,7 @@ def main() -> None:
     p.add_argument("--against", default="0.1.0", help="result set beside it")
     p.add_argument("--trials", type=int, required=True, help="seeds 0 .. trials - 1")
     p.add_argument("--preset", default="paper")
+    p.add_argument("--markdown", action="store_true", help="Markdown tables, the paper beside")
     a = p.parse_args()
     total = 0.0
     for task, spec in PAPER.items():
@@ -54,6 +78,12 @@ def main() -> None:
         mine, theirs = notebook.final_costs(frame), notebook.final_costs(other)
         vs_mb = paired_differences(frame, reference="MB").set_index("label")
         vs_random = paired_differences(frame, reference="Random").set_index("label")
+        # As mbmf.experiments.compute_seconds: MB+MF's replayed MB iterations not counted.
+        own = frame[(frame["method"] != "mb+mf") | (frame["iteration"] > frame["K"])]
+        total += float(own[["t_model", "t_surface", "t_acquisition", "t_rollout"]].sum().sum())
+        if a.markdown:
+            _markdown(task, labels, a, mine, theirs, vs_mb, vs_random)
+            continue
         print(
             f"\n{task}, seeds 0-{a.trials - 1}, final best cost: {a.version} mean ± std | "
             f"{a.against} | {a.version} vs MB, paired ± SE | vs Random"
@@ -69,9 +99,6 @@ def main() -> None:
                 else:
                     cells.append(" " * 13)
             print(f"  {lab:<13} " + " | ".join(cells))
-        # As mbmf.experiments.compute_seconds: MB+MF's replayed MB iterations not counted.
-        own = frame[(frame["method"] != "mb+mf") | (frame["iteration"] > frame["K"])]
-        total += float(own[["t_model", "t_surface", "t_acquisition", "t_rollout"]].sum().sum())
     print(f"\ncompute of these trials ({a.version}): {total / 3600:.2f} core-hours")
 
 

@@ -200,3 +200,29 @@ def test_dynamics_model_takes_the_refit_and_mean_from_the_config():
         GPDynamics(refit="cold")
     with pytest.raises(ValueError, match="mean must be"):
         GPDynamics(mean="quadratic")
+
+
+def test_warm_start_is_a_refit_from_the_given_hyperparameters(monkeypatch):
+    """GPDynamics.warm_start: the next fit starts from the given hyperparameters (as a
+    refit of a model that fitted them does), and hyperparameters returns copies."""
+    data = _sparse_data(3)
+    donor = GPDynamics(refit="best", **CHAIN)
+    donor.fit(data, np.random.default_rng(0))
+    h = donor.hyperparameters
+    h[0][0] = -1.0  # a copy: the model is untouched
+    assert donor.hyperparameters[0][0] > 0
+    calls = _record_starts(monkeypatch)
+    model = GPDynamics(refit="best", **CHAIN)
+    model.warm_start(donor.hyperparameters)
+    model.fit(data, np.random.default_rng(1))
+    n_out = data.states.shape[1]
+    starts_per_gp = len(calls) // n_out
+    assert starts_per_gp == 2 + CHAIN["restarts"]  # GPy's default, the given ones, random
+    D = calls[0][0].size - 2
+    for i in range(n_out):
+        given = calls[i * starts_per_gp + 1][0]
+        np.testing.assert_allclose(
+            given, G._clip_to_bounds(donor.hyperparameters[i], D, G._BEST_BOUNDS)
+        )
+    with pytest.raises(ValueError, match="one equal-length vector per output GP"):
+        model.warm_start([np.ones(3), np.ones(4)])

@@ -501,6 +501,22 @@ class GPDynamics:
         self.predictor = GPPredictor.from_vfe(params, X, Y, Z)
         return FitInfo(n_points=len(X), log_likelihood=total_ll, fell_back=fell_back)
 
+    @property
+    def hyperparameters(self) -> list[np.ndarray] | None:
+        """The fitted hyperparameters per output GP, ``[signal variance, lengthscales (D),
+        noise]`` each (copies; ``None`` before the first fit): where the next fit
+        warm-starts from."""
+        return None if self._params is None else [p.copy() for p in self._params]
+
+    def warm_start(self, hyperparameters: list[np.ndarray]) -> None:
+        """Make the next fit a refit that starts from ``hyperparameters`` (one
+        ``[signal variance, lengthscales (D), noise]`` per output GP, e.g. another model's
+        :attr:`hyperparameters`), as if this model had fitted them."""
+        params = [np.array(h, dtype=float) for h in hyperparameters]
+        if not params or any(p.ndim != 1 or p.size != params[0].size for p in params):
+            raise ValueError("hyperparameters must be one equal-length vector per output GP")
+        self._params = params
+
     def _log_at_bounds(self, i: int, h: np.ndarray) -> None:
         """Log the hyperparameters of output ``i`` that ended at a bound: a warning under
         ``refit="best"``, whose bounds should not hold an optimum, except a lengthscale at
