@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mbmf.config import Config
+from mbmf.config import KEYED_IF_CHANGED, Config
 from mbmf.loop import IterationRecord, TrialResult, TrialState
 from mbmf.task import Task, make_task, register_task, task_names
 from mbmf.types import Transitions
@@ -258,7 +258,9 @@ class AskTell:
             raise AskTellError(f"{self.path} is not an mbmf ask/tell study: {err}") from None
         if not isinstance(doc, dict) or doc.get("format") != _FORMAT:
             raise AskTellError(f"{self.path} is not an mbmf ask/tell study (format {_FORMAT})")
-        want, have = self.config.to_dict(), doc["config"]
+        # A field the file lacks was added after it was written: the study ran with the
+        # value every trial had before the field existed (as the results store reads it).
+        want, have = self.config.to_dict(), {**KEYED_IF_CHANGED, **doc["config"]}
         differ = [k for k in want if want[k] != have.get(k)]
         if differ:
             shown = ", ".join(f"{k}={have.get(k)!r} (asked {want[k]!r})" for k in differ)

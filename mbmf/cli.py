@@ -570,9 +570,10 @@ def _status(args) -> int:
     which = "this version" if current else f"read only; this is mbmf {mbmf.__version__}"
     print(f"results folder: {_display(store.root)} (result set of mbmf {store.version}, {which})")
     if store.version != SHOWN_VERSION:
+        until = " until this version's is complete" if current else ""
         print(
             f"the committed notebooks show the mbmf {SHOWN_VERSION} paper set "
-            f"(mbmf status --version {SHOWN_VERSION}) until this version's is complete"
+            f"(mbmf status --version {SHOWN_VERSION}){until}"
         )
     else:
         print("the committed notebooks show this result set")
@@ -828,8 +829,10 @@ def _notebook_parameters(stem: str, wanted: dict) -> dict:
     """The parameters ``mbmf reproduce`` gives notebook ``stem``: ``wanted``, except that a
     study of ours with its own settings in :data:`mbmf.notebook.FIGURES` (one that names its
     number of trials, e.g. ``bias``: the revised preset on 3 design seeds) keeps its own
-    trials, preset and result set, whatever those of the paper set."""
-    from mbmf.notebook import FIGURES
+    trials, preset and result set, whatever those of the paper set; and a notebook that
+    shows another result set than :data:`mbmf.notebook.SHOWN_VERSION` (``presets``: 0.1.0's,
+    which holds its fast preset) keeps it when the shown set is reproduced."""
+    from mbmf.notebook import FIGURES, SHOWN_VERSION
 
     these = dict(wanted)
     study = FIGURES.get(stem, {})
@@ -837,6 +840,9 @@ def _notebook_parameters(stem: str, wanted: dict) -> dict:
         for name in ("trials", "preset", "version"):
             if name in these and name in study:
                 these[name] = study[name]
+    own = study.get("version", SHOWN_VERSION)
+    if these.get("version") == SHOWN_VERSION and own != SHOWN_VERSION:
+        these["version"] = own
     return these
 
 

@@ -334,11 +334,13 @@ def final_costs(frame: pd.DataFrame) -> pd.DataFrame:
     return table.round(2)
 
 
-SHOWN_VERSION = "0.1.0"
-"""The result set the committed notebooks show: the newest complete paper set. Version 0.2.0's
-paper set is computed in blocks of seeds and committed as it goes (``mbmf status`` shows its
-progress); once all 30 trials of every configuration are stored this becomes ``"0.2.0"`` and
-the notebooks are re-executed on it. Until then no notebook computes a paper trial."""
+SHOWN_VERSION = "0.2.0"
+"""The result set the committed notebooks show: the newest complete paper set. A new
+version's paper set is computed in blocks of seeds and committed as it goes (``mbmf status``
+shows its progress) while the notebooks show the previous one; once all 30 trials of every
+configuration are stored this becomes the new version and the notebooks are re-executed on
+it. Until then no notebook computes a paper trial. 0.2.0's set was completed in this way
+(the 0.1.0 set stays stored and readable: ``-p version '0.1.0'``)."""
 
 _V = {"version": SHOWN_VERSION, "preset": "paper"}
 
@@ -353,7 +355,7 @@ FIGURES: dict[str, dict] = {
     "fig8": {**_V, "task": "arm-push", "iterations": 20, "Fs": (1, 5, 10), "seed": 0},
     "table1": {**_V, "task": "point-mass", "iterations": 25, "seed": 0},
     "table2": {**_V, "task": "arm-push", "iterations": 20, "seed": 0},
-    "presets": {"version": SHOWN_VERSION, "compare": "fast", "seed": 0},
+    "presets": {"version": "0.1.0", "compare": "fast", "seed": 0},
     "bias": {
         "version": "0.1.0",
         "preset": "revised",
@@ -365,7 +367,10 @@ FIGURES: dict[str, dict] = {
 """The paper's settings of each figure, and the result set (``version``) it shows. The
 number of trials is the paper's 30 (:data:`mbmf.experiments.PAPER_TRIALS`) unless named: a
 study of ours that is not the paper's, such as ``bias`` on the design seeds, names its own,
-which ``mbmf reproduce`` uses instead."""
+which ``mbmf reproduce`` uses instead. ``presets`` and ``bias`` show version 0.1.0's sets (the
+fast preset against the paper's settings; the model-bias study at the ``revised`` settings,
+0.2.0's defaults): they are not computed at 0.2.0 (docs/performance.md, issue of version
+0.3)."""
 
 
 def figure_name(figure: str, params: dict) -> str:

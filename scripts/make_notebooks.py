@@ -335,7 +335,10 @@ def notebooks(trials: int) -> dict[str, list]:
             "GPs in numpy instead of GPy's optimiser (the same bound and limits), uses 8 "
             "particles for `J_L` instead of 20 and a DIRECT budget of 200 instead of 500, for "
             "every method alike; it reproduces the whole paper in under an hour on two cores "
-            "(docs/performance.md). Trials of one method with the same seed share their "
+            "(docs/performance.md). This is version 0.1.0's result set, which holds both "
+            "presets: version 0.2.0's fast preset (DIRECT 100 + polish 200 instead of 200 + "
+            "600) is not computed, and the figure and table notebooks show 0.2.0's paper set. "
+            "Trials of one method with the same seed share their "
             "initial policies, so the per-seed difference shows what the settings change "
             "beyond the seed-to-seed spread.\n\n"
             + COMPUTED_NOTE.format(nb="notebooks/presets.ipynb", example="-p trials 5")
@@ -487,20 +490,20 @@ EXAMPLE_DEFAULTS = {
     "seed": 0,
     "F": 5,
     "preset": "fast",
-    "version": "0.1.0",
+    "version": "0.2.0",
 }
 """The settings of the committed example run (``examples/reacher.ipynb``)."""
 
 
 EXAMPLE_SHOWS = (
-    "**What it shows** (the committed results: version 0.1.0, the fast preset, 5 trials, so "
+    "**What it shows** (the committed results: version 0.2.0, the fast preset, 5 trials, so "
     "the direction only). The final best cost, mean and standard deviation over trials: MB "
-    "22.1 +- 16.5, MBMF (F=5) 44.2 +- 14.8, MF 51.2 +- 9.6, random search 61.3 +- 2.6. On "
-    "this 22-parameter task the learned model carries the search: MB ends best, MBMF gains "
-    "on MF but trails MB (as on the paper's tasks at this version, see the README's "
-    "Results), and MF, with 23 executions in 22 dimensions, ends little better than random "
-    "search. MB's spread is one seed: it ends at 14.6-15.1 on four of the five and at 51.6 "
-    "on the fifth."
+    "17.64 +- 8.97, MBMF (F=5) 29.93 +- 17.22, MF 54.27 +- 6.24, random search 61.25 +- 2.55. "
+    "On this 22-parameter task the learned model carries the search: MB ends best on four of "
+    "the five seeds (11.6-17.0; 33.3 on the fifth), MBMF gains much on MF but trails MB (it "
+    "ends at 11.1 and 16.0 on two seeds, at 28.0-51.5 on the others), and MF, with 23 "
+    "executions in 22 dimensions, ends little better than random search. At version 0.1.0 "
+    "the order was the same (MB 22.1, MBMF 44.2, MF 51.2, random 61.3)."
 )
 
 

@@ -358,11 +358,12 @@ def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypat
 
 
 def test_reproduce_reads_the_released_set_and_never_computes_it(tmp_path, capsys):
-    """The notebooks show the released 0.1.0 set: ``reproduce`` reads it; where a trial of it
-    is missing (an empty folder here) it stops before computing anything, with exit 2 and
-    how to reproduce this version's set instead."""
+    """A released set (0.1.0) is read: where a trial of it is missing (an empty folder
+    here) ``reproduce --version 0.1.0`` stops before computing anything, with exit 2 and how
+    to reproduce this version's set instead."""
     results = tmp_path / "results"
     args = ["reproduce", "--results", str(results), "--no-progress", "--no-notebooks"]
+    args += ["--version", "0.1.0"]
     assert main(args) == 2
     captured = capsys.readouterr()
     assert "paper set of mbmf 0.1.0: 0/510 trials stored" in captured.out
@@ -379,13 +380,21 @@ def test_status_of_another_version_and_of_this_one(tmp_path, capsys):
     results = tmp_path / "results"
     assert main(["status", "--results", str(results)]) == 0
     out = capsys.readouterr().out
+    from mbmf.notebook import SHOWN_VERSION
+
     assert f"(result set of mbmf {mbmf.__version__}, this version)" in out
-    assert "the committed notebooks show the mbmf 0.1.0 paper set" in out
+    if SHOWN_VERSION == mbmf.__version__:
+        assert "the committed notebooks show this result set" in out
+    else:
+        assert f"the committed notebooks show the mbmf {SHOWN_VERSION} paper set" in out
+        assert "until this version's is complete" in out
     assert "seeds complete on both tasks (every configuration): none" in out
     assert main(["status", "--results", str(results), "--version", "0.1.0"]) == 0
     out = capsys.readouterr().out
     assert f"(result set of mbmf 0.1.0, read only; this is mbmf {mbmf.__version__})" in out
-    assert "the committed notebooks show this result set" in out
+    shown = f"the committed notebooks show the mbmf {SHOWN_VERSION} paper set"
+    assert (shown if SHOWN_VERSION != "0.1.0" else "show this result set") in out
+    assert "until this version's is complete" not in out
     assert "570 trials are missing from this released set" in out
 
 
@@ -791,6 +800,17 @@ def test_reproduce_keeps_a_study_notebooks_own_preset_and_trials():
     }
     assert _notebook_parameters("fig1", wanted) == wanted
     assert _notebook_parameters("bias", {"jobs": 2}) == {"jobs": 2}  # --no-sweep: its own
+    # A notebook that shows another result set than the shown one (presets: 0.1.0's, which
+    # holds its fast preset) keeps it when the shown set is reproduced, and follows an
+    # explicit other version.
+    from mbmf.notebook import FIGURES, SHOWN_VERSION
+
+    assert FIGURES["presets"]["version"] != SHOWN_VERSION
+    shown = {"trials": 30, "jobs": 2, "version": SHOWN_VERSION}
+    assert _notebook_parameters("presets", shown) == {**shown, "version": "0.1.0"}
+    other = {**shown, "version": "9.9.9"}
+    assert _notebook_parameters("presets", other) == other
+    assert _notebook_parameters("fig1", shown) == shown
 
 
 def test_run_notebook_leaves_jobs_as_committed_and_the_kernel_quiet(tmp_path, capfd):

@@ -179,7 +179,7 @@ def test_results_computes_missing_and_then_loads(tmp_path):
 
 
 def test_results_read_a_released_set_and_never_compute_into_it(tmp_path):
-    """A result set of another version (the 0.1.0 set the committed notebooks show) is read
+    """A result set of another version (the 0.1.0 set, which `presets` and `bias` show) is read
     with the settings that version gave the preset; a trial missing from it is an error
     that says how to get this version's set, and nothing is computed or stored."""
     from mbmf.config import preset_settings
@@ -357,7 +357,9 @@ def test_notebook_computes_a_setting_that_is_not_stored(tmp_path, monkeypatch):
     stored = ResultStore(tmp_path / "results").configs()
     assert sorted(c.label for c in stored) == ["MB", "MB+MF (K=1)", "MBMF (F=1)", "MF", "Random"]
     assert all(c.iterations == 2 for c in stored)
-    name = f"fig1-trials1-iterations2-F1-K1-version{mbmf.__version__}"
+    # The version is named only when it is not the one the committed notebooks show.
+    other = mbmf.__version__ != notebook.SHOWN_VERSION
+    name = "fig1-trials1-iterations2-F1-K1" + (f"-version{mbmf.__version__}" if other else "")
     assert (tmp_path / "figures" / f"{name}.png").is_file()
     assert (tmp_path / "figures" / f"{name}.pdf").is_file()
     printed = [
@@ -368,15 +370,16 @@ def test_notebook_computes_a_setting_that_is_not_stored(tmp_path, monkeypatch):
     assert f"result set: mbmf {mbmf.__version__}, paper preset (this version)\n" in text
 
 
-def test_notebook_on_the_released_set_refuses_to_compute(tmp_path, monkeypatch):
-    """The committed notebooks show the released set: a setting it does not hold stops the
-    notebook with the way to compute it at this version, before anything is computed."""
+def test_notebook_on_a_released_set_refuses_to_compute(tmp_path, monkeypatch):
+    """A released set (0.1.0, also the one the committed notebooks show while a new version's
+    set is incomplete) is read only: a setting it does not hold stops the notebook with the
+    way to compute it at this version, before anything is computed."""
     monkeypatch.setenv("MBMF_RESULTS", str(tmp_path / "results"))
     monkeypatch.setenv("MBMF_FIGURES", str(tmp_path / "figures"))
     with pytest.raises(papermill.PapermillExecutionError) as err:
-        _execute(tmp_path, "fig1", trials=1, iterations=2, F=1, K=1)
+        _execute(tmp_path, "fig1", trials=1, iterations=2, F=1, K=1, version="0.1.0")
     assert err.value.ename == "OtherVersionError"
-    assert f"not stored under version {notebook.SHOWN_VERSION}" in err.value.evalue
+    assert "not stored under version 0.1.0" in err.value.evalue
     assert not list((tmp_path / "results").rglob("*.json.gz"))
 
 

@@ -26,6 +26,7 @@ import mbmf
 from mbmf.config import Config, preset_settings
 from mbmf.experiments import paper_configs
 from mbmf.loop import run_trial
+from mbmf.notebook import SHOWN_VERSION
 from mbmf.numerics import first_decision, same_numerics
 from mbmf.results import ResultStore, comparable
 
@@ -46,15 +47,16 @@ def _first_stored(store: ResultStore, method: str, preset: str = "paper"):
     return None
 
 
-def test_the_released_paper_set_is_complete():
-    """Every trial the committed notebooks show (the 0.1.0 set, Tables 1-2 and random
-    search) is stored and read under this version's code: no key changed with the
-    defaults."""
+@pytest.mark.parametrize("version", sorted({"0.1.0", SHOWN_VERSION}))
+def test_the_shown_paper_sets_are_complete(version):
+    """Every trial the committed notebooks show is stored and read under this version's
+    code: the paper set of ``SHOWN_VERSION`` (Tables 1-2 and random search; the figure and
+    table notebooks) and 0.1.0's (which ``presets`` reads beside its fast preset): no key
+    changed with the defaults."""
     from mbmf.experiments import reference_configs
-    from mbmf.notebook import SHOWN_VERSION
 
-    store = ResultStore(version=SHOWN_VERSION)
-    settings = preset_settings("paper", SHOWN_VERSION)
+    store = ResultStore(version=version)
+    settings = preset_settings("paper", version)
     for task in ("point-mass", "arm-push"):
         configs = paper_configs(task, **settings) + reference_configs(task, **settings)
         assert store.missing(configs) == [], task

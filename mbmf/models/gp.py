@@ -501,6 +501,13 @@ class GPDynamics:
         self.predictor = GPPredictor.from_vfe(params, X, Y, Z)
         return FitInfo(n_points=len(X), log_likelihood=total_ll, fell_back=fell_back)
 
+    def __setstate__(self, state: dict) -> None:
+        # A model pickled before an attribute existed (an ask/tell study file) behaves as
+        # models did then.
+        state.setdefault("stop", "budget")
+        state.setdefault("screen", 0)
+        self.__dict__.update(state)
+
     @property
     def hyperparameters(self) -> list[np.ndarray] | None:
         """The fitted hyperparameters per output GP, ``[signal variance, lengthscales (D),
