@@ -962,7 +962,7 @@ def bench_trials(
                 }
                 row[side] = {**parts, "total": cpu, "final_cost": float(res.final_cost)}
                 row[side]["config"] = cfg.to_dict()
-            name = f"{task_name} {Config(method=method).label.split(' ')[0]}"
+            name = f"{task_name} {cfg.label}"  # MBMF (F=1)
             out["trials"][name] = row
             d, c = row["default"], row["candidate"]
             log(
