@@ -898,9 +898,10 @@ def _cpu_count() -> int:
 TRIAL_PARTS = {"refits": "t_model", "search": "t_acquisition", "surface": "t_surface"}
 """The per-trial breakdown of :func:`bench_trials`: record field summed over a trial."""
 
-CANDIDATE: dict[str, int | str] = {"gp_stop": "progress", "gp_screen": 25}
-"""The settings :func:`bench_trials` compares against the defaults unless told others (the
-version 0.3 candidates, docs/performance.md)."""
+CANDIDATE: dict[str, int | str] = {"gp_stop": "progress", "n_particles": 4}
+"""The settings :func:`bench_trials` compares against the defaults unless told others: the
+first version 0.3 candidate measured in docs/performance.md (screened starts lost up to 6%
+of the refits' likelihood in the refit study, so they are not in it)."""
 
 
 def parse_settings(items: list[str]) -> dict[str, int | str]:

@@ -369,8 +369,8 @@ number of trials is the paper's 30 (:data:`mbmf.experiments.PAPER_TRIALS`) unles
 study of ours that is not the paper's, such as ``bias`` on the design seeds, names its own,
 which ``mbmf reproduce`` uses instead. ``presets`` and ``bias`` show version 0.1.0's sets (the
 fast preset against the paper's settings; the model-bias study at the ``revised`` settings,
-0.2.0's defaults): they are not computed at 0.2.0 (docs/performance.md, issue of version
-0.3)."""
+0.2.0's defaults): neither is recomputed at 0.2.0 (each would cost hours; the README,
+"Result sets")."""
 
 
 def figure_name(figure: str, params: dict) -> str:

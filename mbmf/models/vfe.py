@@ -190,18 +190,18 @@ def fit_vfe(
         return -F, -(g_log / h) * dh_dx
 
     history: list[float] = []
+    w = int(stop_window)
 
     def callback(intermediate_result):
         history.append(-float(intermediate_result.fun))
         if trace is not None:
             trace.append((nfev[0], history[-1]))
-        w = int(stop_window)
         if w > 0 and len(history) > w and history[-1] - history[-1 - w] < stop_gain:
             raise StopIteration
 
     # GPy (paramz) caps both the iterations and the evaluations at max_iters.
     options = {"maxiter": int(max_iters), "maxfun": int(max_iters)}
-    watch = trace is not None or stop_window > 0
+    watch = trace is not None or w > 0
     res = minimize(
         objective,
         x0,
