@@ -49,6 +49,7 @@ KEYED_IF_CHANGED: dict[str, int | str] = {
     "prior": "mean",
     "gp_stop": "budget",
     "gp_screen": 0,
+    "gp_restart_growth": 0,
 }
 """Fields added after results were first stored, each with the value every trial had before
 the field existed. A field enters a trial's store key (:func:`mbmf.results.config_key`) only
@@ -215,6 +216,12 @@ class Config:
     """Numpy dynamics fit: if positive, every start runs this many iterations and only the
     best continues to the full budget; 0 (the 0.2 behaviour): every start runs it all.
     Version 0.3 candidate (docs/performance.md)."""
+    gp_restart_growth: int = 0
+    """Dynamics refits (``gp_refit="best"``): optimise all starts (GPy's default, the previous
+    hyperparameters, the random restarts) only once the transitions have grown by this many
+    percent since the last such refit; the refits between start from the previous
+    hyperparameters alone. 0 (the 0.2 behaviour): every refit optimises all starts.
+    Version 0.3 candidate (docs/performance.md; ``GPDynamics(restart_growth=...)``)."""
     surface_bounds: str = "standard"
     """Hyperparameter bounds of the response surface: ``"legacy"`` (the 0.1 bounds) or
     ``"standard"`` (bounds for standardised costs on the unit cube, docs/method.md; the
@@ -286,6 +293,7 @@ class Config:
         _one_of(self, "gp_mean", ("zero", "linear"))
         _one_of(self, "gp_stop", GP_STOP_RULES)
         _at_least(self, "gp_screen", 0)
+        _at_least(self, "gp_restart_growth", 0)
         _one_of(self, "surface_bounds", ("legacy", "standard"))
         _one_of(self, "surface_warp", ("none", "log"))
         _one_of(self, "acquisition", ("ei", "logei"))
@@ -353,7 +361,7 @@ class Config:
 
 _GP_FIELDS = ("gp_max_points", "gp_inducing", "gp_restarts", "gp_fit")
 """Settings of the learned GP model (stored with their defaults when no GP is learned)."""
-_NEW_GP_FIELDS = ("gp_refit", "gp_mean", "gp_stop", "gp_screen")
+_NEW_GP_FIELDS = ("gp_refit", "gp_mean", "gp_stop", "gp_screen", "gp_restart_growth")
 _SEARCH_FIELDS = ("surface_bounds", "surface_warp", "acquisition", "polish")
 _MBMF_FIELDS = ("refit", "refit_z", "prior")
 

@@ -225,7 +225,7 @@ def dynamics_model(cfg: Config, cls: type[GPDynamics] = GPDynamics) -> GPDynamic
     """The trials' dynamics model for ``cfg`` (the default ``model_factory``): one GP per
     state dimension (Section 6.2) with the configuration's data bound, restarts, inducing
     inputs, fit, refit starts (``gp_refit``), prior mean (``gp_mean``) and the fit's stop
-    and screening of starts (``gp_stop``, ``gp_screen``); ``cls`` a subclass
+    and screening of starts (``gp_stop``, ``gp_screen``, ``gp_restart_growth``); ``cls`` a subclass
     of :class:`GPDynamics` to build instead."""
     return cls(
         max_points=cfg.gp_max_points,
@@ -236,6 +236,7 @@ def dynamics_model(cfg: Config, cls: type[GPDynamics] = GPDynamics) -> GPDynamic
         mean=cfg.gp_mean,
         stop=cfg.gp_stop,
         screen=cfg.gp_screen,
+        restart_growth=cfg.gp_restart_growth / 100.0,
     )
 
 

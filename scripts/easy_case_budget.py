@@ -3,7 +3,7 @@
 smaller one; prints each trial's final best cost over the best known policy's (the search on
 the true system, ``REFERENCE_THETA``). The criterion of ``tests/test_easy_case.py`` is 1.05.
 
-    python scripts/easy_case_budget.py --task point-mass --seeds 100 103 --direct 100 --polish 300
+    python scripts/easy_case_budget.py --task point-mass --seeds 100 103 --search 200:600 100:300
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from mbmf.config import PRESETS, Config  # noqa: E402
+from mbmf.config import Config  # noqa: E402
 from mbmf.envs.arm_push import REFERENCE_THETA as ARM_REFERENCE  # noqa: E402
 from mbmf.envs.point_mass import REFERENCE_THETA  # noqa: E402
 from mbmf.experiments import PAPER  # noqa: E402
@@ -27,16 +27,24 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--task", default="point-mass", choices=list(REFERENCE))
     p.add_argument("--seeds", type=int, nargs=2, default=(100, 103), metavar=("FIRST", "STOP"))
-    p.add_argument("--direct", type=int, default=100, help="DIRECT budget of the smaller search")
-    p.add_argument("--polish", type=int, default=300, help="polish budget of the smaller search")
+    p.add_argument(
+        "--search",
+        nargs="+",
+        default=["200:600", "100:300"],
+        metavar="DIRECT:POLISH",
+        help="search budgets (default: 0.2.0's 200:600 and 100:300)",
+    )
     a = p.parse_args()
+    try:
+        budgets = [tuple(int(v) for v in b.split(":")) for b in a.search]
+        if any(len(b) != 2 or b[0] < 1 or b[1] < 0 for b in budgets):
+            raise ValueError
+    except ValueError:
+        p.error(f"--search takes DIRECT:POLISH pairs of evaluations, got {a.search}")
     if a.seeds[0] < 100:
         p.error("design seeds only (100-129): the paper seeds 0-29 are for reporting")
     best = rollout(make_task(a.task), REFERENCE[a.task], seed=0).cost
-    searches = {
-        "0.2.0 search": {},
-        f"DIRECT {a.direct} + polish {a.polish}": {"direct_maxfun": a.direct, "polish": a.polish},
-    }
+    searches = {f"DIRECT {d} + polish {q}": {"direct_maxfun": d, "polish": q} for d, q in budgets}
     for name, search in searches.items():
         for seed in range(*a.seeds):
             cfg = Config(
@@ -45,7 +53,7 @@ def main() -> None:
                 model="oracle",
                 iterations=PAPER[a.task].iterations,
                 seed=seed,
-                **{**PRESETS["revised"], **search},
+                **search,
             )
             cost = run_trial(cfg).final_cost
             print(f"{a.task} {name} seed {seed}: {cost:.3f} ({cost / best:.3f} of {best:.2f})")

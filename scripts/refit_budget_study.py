@@ -23,6 +23,13 @@ defaults) executed, in order; the model is refitted after rollout ``k`` for the 
 ``k - 1``. Seeds without a stored trial use rollouts of random policies ``theta ~ N(0, I)``.
 
     python scripts/refit_budget_study.py --seeds 100 103 > study.md
+
+``--chain`` measures whole refit chains instead (a schedule such as ``gp_restart_growth``
+acts across refits): the model is refitted after every rollout from the third on, as in a
+trial, under each of :data:`CHAIN_VARIANTS`, and each refit's log marginal likelihood is
+compared with the default chain's on the same data:
+
+    python scripts/refit_budget_study.py --chain --seeds 100 103
 """
 
 from __future__ import annotations
@@ -67,6 +74,15 @@ VARIANTS: dict[str, dict] = {
 only GPy's default start and the previous hyperparameters)."""
 
 
+CHAIN_VARIANTS: dict[str, dict] = {
+    "budget": {},
+    "progress": {"gp_stop": "progress"},
+    "growth 25% + progress": {"gp_stop": "progress", "gp_restart_growth": 25},
+    "growth 50% + progress": {"gp_stop": "progress", "gp_restart_growth": 50},
+}
+"""Config settings of the chains of ``--chain`` (``budget``: the defaults)."""
+
+
 def trial_thetas(task: str, seed: int) -> tuple[list[np.ndarray], str]:
     """The policies the stored MB design trial of ``seed`` executed, in order (or random)."""
     cfg = Config(
@@ -105,6 +121,21 @@ def nrmse(model, data: Transitions, train: Transitions) -> float:
     return float((err / scale).mean())
 
 
+def timed_fit(model, data: Transitions, held: Transitions, rng, counter: Counter) -> dict:
+    """Fit ``model`` on ``data``: its bound, evaluations, CPU seconds and the one-step error
+    on the held-out rollout ``held``."""
+    counter.n = 0
+    t0 = time.process_time()
+    info = model.fit(data, rng)
+    seconds = time.process_time() - t0
+    return {
+        "lml": info.log_likelihood,
+        "evals": counter.n,
+        "seconds": seconds,
+        "nrmse": nrmse(model, held, data),
+    }
+
+
 def study(task_name: str, seeds: range, counter: Counter) -> list[dict]:
     task = make_task(task_name)
     rows = []
@@ -122,26 +153,33 @@ def study(task_name: str, seeds: range, counter: Counter) -> list[dict]:
                 model = copy.deepcopy(prev)
                 for attr, value in change.items():
                     setattr(model, attr, value)
-                counter.n = 0
-                t0 = time.process_time()
-                info = model.fit(data, np.random.default_rng([seed, k, 1]))
+                row = timed_fit(model, data, held, np.random.default_rng([seed, k, 1]), counter)
                 rows.append(
-                    {
-                        "task": task_name,
-                        "seed": seed,
-                        "source": source,
-                        "k": k,
-                        "variant": name,
-                        "lml": info.log_likelihood,
-                        "evals": counter.n,
-                        "seconds": time.process_time() - t0,
-                        "nrmse": nrmse(model, held, data),
-                    }
+                    dict(task=task_name, seed=seed, source=source, k=k, variant=name, **row)
                 )
     return rows
 
 
-def report(rows: list[dict]) -> str:
+def chain_study(task_name: str, seeds: range, counter: Counter) -> list[dict]:
+    """Every variant's chain of refits over a trial's rollouts (``--chain``)."""
+    task = make_task(task_name)
+    rows = []
+    for seed in seeds:
+        thetas, source = trial_thetas(task_name, seed)
+        parts = [rollout(task, th, seed=seed).transitions() for th in thetas]
+        for name, change in CHAIN_VARIANTS.items():
+            cfg = Config(task=task_name, method="mb", iterations=ITERATIONS[task_name], **change)
+            model = dynamics_model(cfg)
+            for k in range(3, len(parts)):
+                data = Transitions.concatenate(parts[:k])
+                row = timed_fit(model, data, parts[k], np.random.default_rng([seed, k]), counter)
+                rows.append(
+                    dict(task=task_name, seed=seed, source=source, k=k, variant=name, **row)
+                )
+    return rows
+
+
+def report(rows: list[dict], variants=VARIANTS) -> str:
     import pandas as pd
 
     df = pd.DataFrame(rows)
@@ -155,7 +193,7 @@ def report(rows: list[dict]) -> str:
             "| variant | LML shortfall, mean | worst | held-out nRMSE | evaluations | seconds |",
             "|---|---|---|---|---|---|",
         ]
-        for name in VARIANTS:
+        for name in variants:
             v = part[part.variant == name].set_index(["task", "seed", "k"])
             b = base.loc[v.index]
             short = 100.0 * (b.lml - v.lml) / b.lml.abs()
@@ -172,6 +210,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--task", action="append", help="task (repeatable; default both)")
     p.add_argument("--seeds", type=int, nargs=2, default=(100, 103), metavar=("FIRST", "STOP"))
+    p.add_argument("--chain", action="store_true", help="whole refit chains (CHAIN_VARIANTS)")
     a = p.parse_args()
     if a.seeds[0] < 100:
         p.error("design seeds only (100-129): the paper seeds 0-29 are for reporting")
@@ -179,9 +218,10 @@ def main() -> None:
     V.vfe_bound = counter
     G.STOP_RULES.update(STUDY_RULES)
     rows = []
+    run = chain_study if a.chain else study
     for task in a.task or ["point-mass", "arm-push"]:
-        rows += study(task, range(*a.seeds), counter)
-    print(report(rows))
+        rows += run(task, range(*a.seeds), counter)
+    print(report(rows, CHAIN_VARIANTS if a.chain else VARIANTS))
 
 
 if __name__ == "__main__":

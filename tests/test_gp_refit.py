@@ -226,3 +226,42 @@ def test_warm_start_is_a_refit_from_the_given_hyperparameters(monkeypatch):
         )
     with pytest.raises(ValueError, match="one equal-length vector per output GP"):
         model.warm_start([np.ones(3), np.ones(4)])
+
+
+def test_restart_growth_optimises_all_starts_only_after_the_data_grew(monkeypatch):
+    """``restart_growth=0.5``: the first fit and a refit on 50% more transitions than the
+    last all-starts fit optimise every start; a refit on less growth starts from the
+    previous hyperparameters alone, with the full budget and the "best" bounds."""
+    kw = {"max_points": 400, "inducing": 20, "restarts": 2, "max_iters": 30}
+    model = GPDynamics(fit_backend="numpy", refit="best", restart_growth=0.5, **kw)
+    data = _sparse_data(4, 300)
+    calls = _record_starts(monkeypatch)
+    n_out = data.states.shape[1]
+
+    def starts_after_fit(n: int) -> int:
+        calls.clear()
+        part = Transitions(data.states[:n], data.actions[:n], data.next_states[:n])
+        model.fit(part, np.random.default_rng(n))
+        assert len(calls) % n_out == 0
+        return len(calls) // n_out
+
+    assert starts_after_fit(100) == 1 + 2  # first fit: GPy's default and 2 random starts
+    previous = model.hyperparameters
+    assert starts_after_fit(140) == 1  # 40% more: the previous hyperparameters alone
+    D = calls[0][0].size - 2
+    for i in range(n_out):
+        h0, iters, bounds = calls[i]
+        np.testing.assert_allclose(h0, G._clip_to_bounds(previous[i], D, G._BEST_BOUNDS))
+        assert iters == 30 and tuple(bounds[0]) == G._BEST_VARIANCE_BOUNDS
+    assert starts_after_fit(149) == 1
+    assert starts_after_fit(150) == 2 + 2  # 50% more than at 100: every start
+    assert starts_after_fit(200) == 1  # 33% more than at 150
+    assert starts_after_fit(225) == 4
+    # warm_start: the next refit optimises every start.
+    model.warm_start(model.hyperparameters)
+    assert starts_after_fit(230) == 4
+    # 0 (the default): every refit optimises every start.
+    model.restart_growth = 0.0
+    assert starts_after_fit(231) == 4
+    with pytest.raises(ValueError, match="restart_growth must be at least 0"):
+        GPDynamics(restart_growth=-0.1)

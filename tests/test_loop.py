@@ -251,14 +251,18 @@ def test_config_normalises_unused_fields_and_labels():
     assert Config(method="MBMF", F=10).label == "MBMF (F=10)"
     assert Config(method="mb+mf", K=5).label == "MB+MF (K=5)"
     # The dynamics fit's stop and screen are unused where no GP is learned.
-    fit = {"gp_stop": "progress", "gp_screen": 25}
+    fit = {"gp_stop": "progress", "gp_screen": 25, "gp_restart_growth": 25}
     assert Config(method="mf", **fit).gp_stop == "budget"
     assert Config(method="mb", model="oracle", **fit).gp_screen == 0
+    assert Config(method="mb", model="oracle", **fit).gp_restart_growth == 0
+    assert Config(method="mb", **fit).gp_restart_growth == 25
     assert Config(method="mb", **fit).gp_stop == "progress"
     with pytest.raises(ConfigError, match="gp_stop must be one of budget, progress; got 'x'"):
         Config(gp_stop="x")
     with pytest.raises(ConfigError, match="gp_screen"):
         Config(gp_screen=-1)
+    with pytest.raises(ConfigError, match="gp_restart_growth"):
+        Config(gp_restart_growth=-5)
 
 
 @pytest.mark.parametrize("method", ["mb", "mbmf"])

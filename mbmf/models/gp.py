@@ -241,44 +241,45 @@ class GPPredictor:
         """
         lap = _Laps(stages) if stages is not None else _no_lap
         B = Z.shape[0]
-        N = self.X.shape[1]
-        mean = np.empty((B, self.n_out))
-        var = np.empty((B, self.n_out))
-        Zaug = np.empty((B, Z.shape[1] + 2))
-        Zaug[:, -2] = 1.0
-        for i in range(self.n_out):
-            # log k(z, x) = log s2 - |z|^2/2 - |x|^2/2 + z.x with z, x divided by the
-            # lengthscales: one GEMM against [x, log s2 - |x|^2/2, 1] gives it, then one exp.
-            Zi = Zaug[:, :-2]
-            np.divide(Z, self.lengthscale[i], out=Zi)
-            Zaug[:, -1] = -0.5 * np.einsum("bd,bd->b", Zi, Zi)
-            lap("inputs")
-            Kx = Zaug @ self.Xaug[i].T
-            lap("log-kernel GEMM")
+        n, N = self.X.shape[:2]
+        # log k(z, x) = log s2 - |z|^2/2 - |x|^2/2 + z.x with z, x divided by the
+        # lengthscales: one GEMM per GP against [x, log s2 - |x|^2/2, 1] gives it, then one
+        # exp. Every GP at once (stacked arrays; the same operations per GP as one GP alone).
+        Zaug = np.empty((n, B, Z.shape[1] + 2))
+        Zi = Zaug[:, :, :-2]
+        np.divide(Z[None, :, :], self.lengthscale[:, None, :], out=Zi)
+        Zaug[:, :, -2] = 1.0
+        Zaug[:, :, -1] = -0.5 * np.einsum("ibd,ibd->ib", Zi, Zi)
+        lap("inputs")
+        Kx = Zaug @ np.swapaxes(self.Xaug, 1, 2)  # (n, B, N)
+        lap("log-kernel GEMM")
+        for i in range(n):
             # Rows far from every training input hold log-kernel values that underflow,
             # where exp and the GEMM run many times slower. If any row of the block may,
-            # the whole block is raised to _LOG_FLOOR before the exp and every value below
-            # TINY_KERNEL set to zero after it.
-            far = self.flush_tiny and bool(np.any(Zaug[:, -1] < self.far[i]))
-            if far:
-                np.maximum(Kx, _LOG_FLOOR, out=Kx)
+            # the GP's whole block is raised to _LOG_FLOOR before the exp and every value
+            # below TINY_KERNEL set to zero after it.
+            K = Kx[i]
+            if self.flush_tiny and bool(np.any(Zaug[i, :, -1] < self.far[i])):
+                np.maximum(K, _LOG_FLOOR, out=K)
                 lap("flush")
-            np.exp(Kx, out=Kx)
-            lap("exp")
-            if far:
-                Kx[Kx < TINY_KERNEL] = 0.0
+                np.exp(K, out=K)
+                lap("exp")
+                K[K < TINY_KERNEL] = 0.0
                 lap("flush")
-            G = Kx @ self.W[i]
-            lap("GEMM")
-            # var = k(z, z) - |L^{-1} k|^2 (+ noise for the predictive). This is the stable
-            # form; GPy computes k K_y^{-1} k^T, which agrees up to round-off of order
-            # 1e-16 * cond(K_y) * variance (visible only where var is near the noise floor).
-            quad = np.einsum("bj,bj->b", G[:, :N], Kx if self.quadratic else G[:, :N])
-            lap("row sums")
-            mean[:, i] = G[:, N]
-            # Latent variance clipped as GPy does (at 1e-15), then the likelihood noise.
-            var[:, i] = np.maximum(self.variance[i] - quad, 1e-15) + self.noise[i]
-            lap("assemble")
+            else:
+                np.exp(K, out=K)
+                lap("exp")
+        G = Kx @ self.W  # (n, B, N + 1)
+        lap("GEMM")
+        # var = k(z, z) - |L^{-1} k|^2 (+ noise for the predictive). This is the stable
+        # form; GPy computes k K_y^{-1} k^T, which agrees up to round-off of order
+        # 1e-16 * cond(K_y) * variance (visible only where var is near the noise floor).
+        quad = np.einsum("ibj,ibj->ib", G[:, :, :N], Kx if self.quadratic else G[:, :, :N])
+        lap("row sums")
+        mean = np.ascontiguousarray(G[:, :, N].T)
+        # Latent variance clipped as GPy does (at 1e-15), then the likelihood noise.
+        var = np.maximum(self.variance[:, None] - quad, 1e-15).T + self.noise
+        lap("assemble")
         return mean, var
 
 
@@ -339,6 +340,12 @@ class GPDynamics:
             :data:`STOP_RULES` (``"budget"``: none, the 0.2 behaviour; ``"progress"``).
         screen: numpy sparse fit: if positive, every start runs this many iterations and
             only the best continues to the full budget (0: every start runs it all).
+        restart_growth: ``refit="best"``: a refit optimises all its starts (GPy's default,
+            the previous hyperparameters, ``restarts`` random ones) only once the transitions
+            it is given have grown by this fraction since the last such fit (e.g. ``0.25``);
+            the refits between start from the previous hyperparameters alone (the same
+            budget, bounds and stop). ``0`` (the 0.2 behaviour): every refit optimises all
+            starts. The first fit and the first after :meth:`warm_start` always do.
     """
 
     def __init__(
@@ -354,12 +361,17 @@ class GPDynamics:
         mean: str = "zero",
         stop: str = "budget",
         screen: int = 0,
+        restart_growth: float = 0.0,
     ) -> None:
         if stop not in STOP_RULES:
             raise ValueError(f"stop must be one of {', '.join(STOP_RULES)}, got {stop!r}")
         if screen < 0:
             raise ValueError(f"screen must be at least 0, got {screen}")
         self.stop, self.screen = stop, int(screen)
+        if not (np.isfinite(restart_growth) and restart_growth >= 0):
+            raise ValueError(f"restart_growth must be at least 0, got {restart_growth}")
+        self.restart_growth = float(restart_growth)
+        self._n_restarted: int | None = None  # transitions at the last all-starts fit
         if fit_backend not in ("gpy", "numpy"):
             raise ValueError(f"fit_backend must be 'gpy' or 'numpy', got {fit_backend!r}")
         if refit not in ("warm", "best"):
@@ -417,9 +429,42 @@ class GPDynamics:
 
         first = self._params is None
         best_mode = self.refit == "best"
-        n_restarts = self.restarts if first or best_mode else self.refit_restarts
+        if first or not best_mode:
+            n_restarts = self.restarts if first else self.refit_restarts
+            iters = self.max_iters if first else self.refit_max_iters
+        elif self._restart_due(len(S)):
+            n_restarts, iters = self.restarts, self.max_iters
+        else:
+            # A "best" refit between all-starts fits: the previous hyperparameters alone.
+            best_mode, n_restarts, iters = False, 0, self.max_iters
+        if first or best_mode:
+            self._n_restarted = len(S)
+        return self._fit_starts(Zn, Yn, idx, first, best_mode, n_restarts, iters, rng)
+
+    def _restart_due(self, n: int) -> bool:
+        """Whether a ``"best"`` refit on ``n`` transitions optimises all its starts
+        (``restart_growth``)."""
+        if self.restart_growth <= 0 or self._n_restarted is None:
+            return True
+        return n >= (1.0 + self.restart_growth) * self._n_restarted
+
+    def _fit_starts(
+        self,
+        Zn: np.ndarray,
+        Yn: np.ndarray,
+        idx: np.ndarray,
+        first: bool,
+        best_mode: bool,
+        n_restarts: int,
+        iters: int,
+        rng: np.random.Generator,
+    ) -> FitInfo:
+        """The fit of :meth:`fit` on the normalised, subset data, ``iters`` iterations per
+        start: ``best_mode`` optimises GPy's default, the previous and ``n_restarts`` random
+        starts; otherwise the previous hyperparameters (on a first fit GPy's default) and
+        ``n_restarts`` random ones."""
         if self.fit_backend == "numpy" and self.inducing is not None and self.inducing < len(idx):
-            return self._fit_vfe_numpy(Zn, Yn, first, n_restarts, rng)
+            return self._fit_vfe_numpy(Zn, Yn, first, n_restarts, iters, rng, best_mode)
         models, params, total_ll, fell_back = [], [], 0.0, False
         for i in range(self.n_state):
             gp = _make_gp(Zn, Yn[:, i : i + 1], self.inducing, self.bounds)
@@ -427,7 +472,6 @@ class GPDynamics:
             start = None if first or best_mode else self._params[i]
             also = [self._params[i]] if best_mode and not first else []
             try:
-                iters = self.max_iters if first or best_mode else self.refit_max_iters
                 best = _optimise_with_restarts(
                     gp, start, n_restarts, iters, rng, also=also, bounds=self.bounds
                 )
@@ -452,20 +496,25 @@ class GPDynamics:
         return FitInfo(n_points=len(idx), log_likelihood=total_ll, fell_back=fell_back)
 
     def _fit_vfe_numpy(
-        self, X: np.ndarray, Y: np.ndarray, first: bool, n_restarts: int, rng: np.random.Generator
+        self,
+        X: np.ndarray,
+        Y: np.ndarray,
+        first: bool,
+        n_restarts: int,
+        iters: int,
+        rng: np.random.Generator,
+        best_mode: bool,
     ) -> FitInfo:
         """``fit_backend="numpy"`` for sparse GPs: the same starts, restarts, bounds and
         fallback as the GPy path, the bound maximised and the posterior computed in numpy."""
         D = X.shape[1]
         Z = X[farthest_point_subset(X, self.inducing)].copy()
         default = np.array([1.0, *np.ones(D), 1e-2])  # GPy's initial values (_make_gp)
-        best_mode = self.refit == "best"
         params, total_ll, fell_back = [], 0.0, False
         for i in range(self.n_state):
             start = default if first or best_mode else self._params[i]
             also = [self._params[i]] if best_mode and not first else []
             try:
-                iters = self.max_iters if first or best_mode else self.refit_max_iters
                 best, ll = _optimise_numpy(
                     X,
                     Y[:, i],
@@ -506,6 +555,8 @@ class GPDynamics:
         # models did then.
         state.setdefault("stop", "budget")
         state.setdefault("screen", 0)
+        state.setdefault("restart_growth", 0.0)
+        state.setdefault("_n_restarted", None)
         self.__dict__.update(state)
 
     @property
@@ -523,6 +574,7 @@ class GPDynamics:
         if not params or any(p.ndim != 1 or p.size != params[0].size for p in params):
             raise ValueError("hyperparameters must be one equal-length vector per output GP")
         self._params = params
+        self._n_restarted = None  # the next refit optimises all its starts
 
     def _log_at_bounds(self, i: int, h: np.ndarray) -> None:
         """Log the hyperparameters of output ``i`` that ended at a bound: a warning under
