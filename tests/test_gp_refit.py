@@ -52,10 +52,19 @@ def refit_chain(
     return model, info.log_likelihood, ref.log_likelihood
 
 
+SCHEDULES = {
+    "every refit all starts": {},
+    "restart growth 25% + progress stop": {"restart_growth": 0.25, "stop": "progress"},
+}
+"""The refit schedules the chain test holds to the criterion: 0.2's, and version 0.3's
+candidate (all starts only after the data grew by a quarter, ``Config.gp_restart_growth``)."""
+
+
+@pytest.mark.parametrize("schedule", list(SCHEDULES))
 @pytest.mark.parametrize("seed", [100, 101])
 @pytest.mark.parametrize("task_name", ["point-mass", "arm-push"])
-def test_best_refit_chain_ends_within_two_percent_of_a_fresh_fit(task_name, seed):
-    _, chain, fresh = refit_chain(task_name, seed, 18, "best", **CHAIN)
+def test_best_refit_chain_ends_within_two_percent_of_a_fresh_fit(task_name, seed, schedule):
+    _, chain, fresh = refit_chain(task_name, seed, 18, "best", **CHAIN, **SCHEDULES[schedule])
     assert np.isfinite(chain) and np.isfinite(fresh)
     assert chain >= fresh - 0.02 * abs(fresh), (chain, fresh)
 
