@@ -898,10 +898,12 @@ def _cpu_count() -> int:
 TRIAL_PARTS = {"refits": "t_model", "search": "t_acquisition", "surface": "t_surface"}
 """The per-trial breakdown of :func:`bench_trials`: record field summed over a trial."""
 
-CANDIDATE: dict[str, int | str] = {"gp_stop": "progress", "n_particles": 4}
+CANDIDATE: dict[str, int | str] = {"gp_stop": "progress", "n_particles": 4, "gp_restart_growth": 25}
 """The settings :func:`bench_trials` compares against the defaults unless told others: the
-first version 0.3 candidate measured in docs/performance.md (screened starts lost up to 6%
-of the refits' likelihood in the refit study, so they are not in it)."""
+version 0.3 candidate measured in docs/performance.md (the stop on the bound's progress, 4
+particles, all-starts refits only after the data grew by a quarter; screened starts lost up
+to 6% of the refits' likelihood and a smaller search failed the easy case, so neither is in
+it)."""
 
 
 def parse_settings(items: list[str]) -> dict[str, int | str]:

@@ -1,0 +1,109 @@
+"""A version's candidate settings against the defaults on the design seeds, paired by seed.
+
+    python scripts/candidate_study.py --seeds 100 110 --jobs 2 \\
+        --candidate gp_stop=progress n_particles=4 gp_restart_growth=25
+
+Runs MB and MBMF (F=1), the trials with the most model work, on both tasks at the paper's
+iterations, once with this version's defaults and once with the candidate settings, seed by
+seed (every trial of a seed before the next seed, so that a partial study stays paired), and
+stores each trial as it finishes (``mbmf.results.ResultStore``: an interrupted study resumes).
+Then prints, per task and method, the final best cost of both sides (mean +- standard error),
+the paired difference candidate - default (mean +- SE, and the t statistic) and the compute
+(sum of ``compute_seconds``) of both sides and its ratio. Design seeds only (100-129): the
+paper seeds are for reporting. ``--report-only`` prints what is stored.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from mbmf.bench import CANDIDATE, parse_settings
+from mbmf.config import Config
+from mbmf.experiments import PAPER, compute_seconds, run_sweep
+from mbmf.results import ResultStore
+
+TRIALS = (("mb", 1), ("mbmf", 1))
+"""``(method, F)`` of the study: MB and MBMF with its refit every iteration."""
+
+
+def configs(task: str, seed: int, settings: dict) -> list[Config]:
+    """The study's trials of one task and seed under ``settings``."""
+    its = PAPER[task].iterations
+    return [
+        Config(task=task, method=m, F=F, iterations=its, seed=seed, **settings) for m, F in TRIALS
+    ]
+
+
+def report(store: ResultStore, tasks, seeds: range, candidate: dict) -> str:
+    """The paired table of every stored pair."""
+    cand = " ".join(f"{k}={v}" for k, v in candidate.items())
+    lines = [
+        f"defaults against the candidate ({cand}), design seeds {seeds.start}-{seeds.stop - 1}:",
+        "",
+        "| task | method | pairs | default | candidate | candidate - default | t "
+        "| compute default / candidate (core-s per trial) | ratio |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for task in tasks:
+        for i in range(len(TRIALS)):
+            d_cost, c_cost, d_sec, c_sec = [], [], [], []
+            for seed in seeds:
+                d = store.load(configs(task, seed, {})[i])
+                c = store.load(configs(task, seed, candidate)[i])
+                if d is None or c is None:
+                    continue
+                d_cost.append(d.final_cost)
+                c_cost.append(c.final_cost)
+                d_sec.append(compute_seconds(d))
+                c_sec.append(compute_seconds(c))
+            n = len(d_cost)
+            if n == 0:
+                continue
+            label = configs(task, seeds.start, {})[i].label
+            diff = np.array(c_cost) - np.array(d_cost)
+            se = diff.std(ddof=1) / np.sqrt(n) if n > 1 else float("nan")
+            t = diff.mean() / se if n > 1 and se > 0 else float("nan")
+
+            def ms(x):
+                x = np.asarray(x)
+                s = x.std(ddof=1) / np.sqrt(len(x)) if len(x) > 1 else float("nan")
+                return f"{x.mean():.2f} ± {s:.2f}"
+
+            lines.append(
+                f"| {task} | {label} | {n} | {ms(d_cost)} | {ms(c_cost)} | "
+                f"{diff.mean():+.2f} ± {se:.2f} | {t:+.2f} | "
+                f"{np.mean(d_sec):.0f} / {np.mean(c_sec):.0f} | "
+                f"{sum(d_sec) / sum(c_sec):.2f}x |"
+            )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--task", action="append", help="task (repeatable; default both)")
+    p.add_argument("--seeds", type=int, nargs=2, default=(100, 110), metavar=("FIRST", "STOP"))
+    p.add_argument("--candidate", nargs="+", metavar="FIELD=VALUE", help="default: bench's")
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--report-only", action="store_true", help="report what is stored")
+    a = p.parse_args()
+    if a.seeds[0] < 100:
+        p.error("design seeds only (100-129): the paper seeds 0-29 are for reporting")
+    candidate = parse_settings(a.candidate) if a.candidate else dict(CANDIDATE)
+    tasks = a.task or ["point-mass", "arm-push"]
+    seeds = range(*a.seeds)
+    store = ResultStore()
+    if not a.report_only:
+        store.check_writable()
+        t0 = time.perf_counter()
+        for seed in seeds:
+            todo = [c for t in tasks for s in ({}, candidate) for c in configs(t, seed, s)]
+            run_sweep(todo, store, jobs=a.jobs, progress=False)
+            print(f"seed {seed} stored ({(time.perf_counter() - t0) / 60:.1f} min)", flush=True)
+    print(report(store, tasks, seeds, candidate))
+
+
+if __name__ == "__main__":
+    main()
