@@ -28,6 +28,11 @@ comparison alike:
 
 ``--quick`` measures the same at small sizes (:data:`QUICK`; the iterations at the fast preset
 only), in about a minute on two cores.
+
+``--trials [--candidate FIELD=VALUE ...] [--task T] [--seed S]`` runs whole MB and MBMF (F=1)
+trials instead, version :data:`BASELINE_VERSION`'s defaults against this version's (or the
+candidate settings), one after the other on the same design seed, and breaks each down into
+the dynamics refits, the policy searches and the surface fits (:func:`bench_trials`).
 """
 
 from __future__ import annotations
@@ -898,12 +903,14 @@ def _cpu_count() -> int:
 TRIAL_PARTS = {"refits": "t_model", "search": "t_acquisition", "surface": "t_surface"}
 """The per-trial breakdown of :func:`bench_trials`: record field summed over a trial."""
 
-CANDIDATE: dict[str, int | str] = {"gp_stop": "progress", "n_particles": 4, "gp_restart_growth": 25}
-"""The settings :func:`bench_trials` compares against the defaults unless told others: the
-version 0.3 candidate measured in docs/performance.md (the stop on the bound's progress, 4
-particles, all-starts refits only after the data grew by a quarter; screened starts lost up
-to 6% of the refits' likelihood and a smaller search failed the easy case, so neither is in
-it)."""
+BASELINE_VERSION = "0.2.0"
+"""The version whose defaults :func:`bench_trials` measures the candidate against: the
+trials before the 0.3 speed-up (``config.preset_settings("paper", BASELINE_VERSION)``)."""
+
+CANDIDATE: dict[str, int | str] = {}
+"""The settings :func:`bench_trials` compares with the baseline unless told others: this
+version's defaults (since 0.3.0 the stop on the bound's progress, 4 particles and all-starts
+refits only after the data grew by a quarter; docs/performance.md)."""
 
 
 def parse_settings(items: list[str]) -> dict[str, int | str]:
@@ -932,22 +939,32 @@ def bench_trials(
     iterations: dict[str, int] | None = None,
     log=print,
     base: dict | None = None,
+    baseline: dict | None = None,
 ) -> dict:
-    """Whole trials at the default settings against ``candidate`` (:data:`CANDIDATE`), one
-    after the other on the same seed (a design seed), so that both sides see the same
+    """Whole trials at the ``baseline`` settings (default: version :data:`BASELINE_VERSION`'s
+    defaults) against ``candidate`` (default :data:`CANDIDATE`, this version's defaults),
+    one after the other on the same seed (a design seed), so that both sides see the same
     machine: per side the seconds of the refits, the policy searches and the surface fits
     summed over the trial (:data:`TRIAL_PARTS`), the total and the final best cost. MBMF
     runs with ``F=1`` (its refit every iteration, the most model work). ``iterations``:
     per task (default the paper's); ``base``: settings of both sides (tests: small ones)."""
+    from mbmf.config import preset_settings
     from mbmf.experiments import PAPER
 
     candidate = CANDIDATE if candidate is None else candidate
-    out: dict = {"seed": seed, "candidate": dict(candidate), "trials": {}}
+    if baseline is None:
+        baseline = preset_settings("paper", BASELINE_VERSION)
+    out: dict = {
+        "seed": seed,
+        "baseline": dict(baseline),
+        "candidate": dict(candidate),
+        "trials": {},
+    }
     for task_name in tasks:
         its = (iterations or {}).get(task_name, PAPER[task_name].iterations)
         for method in methods:
             row = {}
-            for side, settings in (("default", {}), ("candidate", candidate)):
+            for side, settings in (("baseline", baseline), ("candidate", candidate)):
                 cfg = Config(
                     task=task_name,
                     method=method,
@@ -967,7 +984,7 @@ def bench_trials(
                 row[side]["config"] = cfg.to_dict()
             name = f"{task_name} {cfg.label}"  # MBMF (F=1)
             out["trials"][name] = row
-            d, c = row["default"], row["candidate"]
+            d, c = row["baseline"], row["candidate"]
             log(
                 f"{name}: total {d['total']:.0f} s -> {c['total']:.0f} s "
                 f"({d['total'] / c['total']:.2f}x), refits {d['refits']:.0f} -> "
@@ -977,18 +994,23 @@ def bench_trials(
     return out
 
 
+def _settings_text(settings: dict) -> str:
+    return ", ".join(f"`{k}={v}`" for k, v in settings.items()) or "this version's defaults"
+
+
 def trials_markdown(r: dict) -> str:
-    """The table of :func:`bench_trials`."""
-    cand = ", ".join(f"`{k}={v}`" for k, v in r["candidate"].items())
+    """The table of :func:`bench_trials` (records written before the baseline was named
+    hold a ``"default"`` side: the defaults of their version)."""
+    before = _settings_text(r["baseline"]) if "baseline" in r else "the default settings"
     lines = [
-        f"Whole trials, design seed {r['seed']}, one BLAS thread, CPU seconds (default "
-        f"settings -> {cand}):",
+        f"Whole trials, design seed {r['seed']}, one BLAS thread, CPU seconds ({before} -> "
+        f"{_settings_text(r['candidate'])}):",
         "",
         "| trial | refits | search | surface | total | ratio | final cost |",
         "|---|---|---|---|---|---|---|",
     ]
     for name, row in r["trials"].items():
-        d, c = row["default"], row["candidate"]
+        d, c = row.get("baseline", row.get("default")), row["candidate"]
         cells = [f"{d[k]:.0f} -> {c[k]:.0f}" for k in (*TRIAL_PARTS, "total")]
         ratio = d["total"] / c["total"]
         cost = f"{d['final_cost']:.2f} -> {c['final_cost']:.2f}"
@@ -1014,13 +1036,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--trials",
         action="store_true",
-        help="only whole trials (MB, MBMF F=1, both tasks): the defaults against a candidate",
+        help=f"only whole trials (MB, MBMF F=1, both tasks): {BASELINE_VERSION}'s defaults "
+        "against a candidate",
     )
     parser.add_argument(
         "--candidate",
         nargs="+",
         metavar="FIELD=VALUE",
-        help=f"--trials: the candidate settings (default {CANDIDATE})",
+        help="--trials: the candidate settings (default: this version's defaults)",
     )
     parser.add_argument("--seed", type=int, default=100, help="--trials: the (design) seed")
     parser.add_argument("--task", action="append", help="--trials: a task (repeatable)")

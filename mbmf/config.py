@@ -66,8 +66,12 @@ V01_SETTINGS: dict[str, int | str] = {
     "direct_maxfun": 500,
     "polish": 0,
 }
-"""The defaults of version 0.1 where they differ from today's (0.2.0 made the ``revised``
-settings the defaults): the settings of the 0.1.0 paper set."""
+"""The defaults of version 0.1 where they differ from 0.2's (0.2.0 made the ``revised``
+settings the defaults): with :data:`V02_SETTINGS`, the settings of the 0.1.0 paper set."""
+
+V02_SETTINGS: dict[str, int | str] = {"n_particles": 8, "gp_stop": "budget", "gp_restart_growth": 0}
+"""The defaults of version 0.2 where they differ from today's (0.3.0 made a model-based trial
+about 2.5x cheaper, docs/performance.md): the settings of the 0.2.0 paper set."""
 
 GP_STOP_RULES = ("budget", "progress")
 """The names of :data:`mbmf.models.gp.STOP_RULES` (``Config.gp_stop``)."""
@@ -90,35 +94,49 @@ _REVISED = {
 
 PRESETS_BY_VERSION: dict[str, dict[str, dict[str, int | str]]] = {
     "0.1.0": {
-        "paper": dict(V01_SETTINGS),
-        "fast": {**V01_SETTINGS, "gp_fit": "numpy", "n_particles": 8, "direct_maxfun": 200},
-        "revised": dict(_REVISED),
+        "paper": {**V02_SETTINGS, **V01_SETTINGS},
+        "fast": {
+            **V02_SETTINGS,
+            **V01_SETTINGS,
+            "gp_fit": "numpy",
+            "n_particles": 8,
+            "direct_maxfun": 200,
+        },
+        "revised": {**V02_SETTINGS, **_REVISED},
     },
     "0.2.0": {
+        "paper": dict(V02_SETTINGS),
+        "fast": {**V02_SETTINGS, "direct_maxfun": 100, "polish": 200},
+        "revised": dict(V02_SETTINGS),
+        "legacy": {**V02_SETTINGS, **V01_SETTINGS},
+    },
+    "0.3.0": {
         "paper": {},
         "fast": {"direct_maxfun": 100, "polish": 200},
         "revised": {},
-        "legacy": dict(V01_SETTINGS),
+        "legacy": {**V02_SETTINGS, **V01_SETTINGS},
     },
 }
 """The presets as each version of the package defined them (complete settings relative to
 today's :class:`Config` defaults): what the trials stored under that version ran with. A
 result set is a version and a preset; :func:`preset_settings` reads it."""
 
-PRESETS: dict[str, dict[str, int | str]] = PRESETS_BY_VERSION["0.2.0"]
+PRESETS: dict[str, dict[str, int | str]] = PRESETS_BY_VERSION["0.3.0"]
 """Named sets of :class:`Config` settings of this version, applied to every method alike.
 
 ``"paper"`` is the defaults: since 0.2.0 the model-based half made right, chosen on the
 design seeds (docs/method.md): dynamics GPs fitted in numpy, 8 particles for ``J_L``,
 dynamics refits never worse than a fresh fit, response-surface bounds for standardised
 residuals, log expected improvement with a logged fallback when it is flat, and DIRECT
-(200 evaluations) followed by local polishing (600) in every policy search. ``"revised"``
-is the same settings under the name the design studies used. ``"fast"`` searches with
+(200 evaluations) followed by local polishing (600) in every policy search; since 0.3.0 a
+model-based trial at about 2.5x less compute (4 particles, the dynamics fit stopped on the
+bound's progress, all-starts refits only after the data grew by a quarter; docs/performance.md).
+``"revised"`` is the same settings under the name the design studies used. ``"fast"`` searches with
 DIRECT 100 + polish 200 (about half the compute of a model-based trial). ``"legacy"`` is
 version 0.1's defaults (:data:`V01_SETTINGS`), whose model-based half could not find the
 optimum even with the true simulator as its model."""
 
-RELEASED = ("0.1.0",)
+RELEASED = ("0.1.0", "0.2.0")
 """Versions whose result sets are complete and frozen: their stored trials are read, never
 computed by this version (whose code differs). The notebooks show the newest complete set
 (:data:`mbmf.notebook.FIGURES`)."""
@@ -170,8 +188,9 @@ class Config:
     n_init: int = 3
     """Initial policies ``theta ~ N(0, I)`` (Algorithm 1, line 1), the same for every method
     of a trial; they are not counted in ``iterations``."""
-    n_particles: int = 8
-    """Monte-Carlo particles of the model-based cost ``J_L`` (0.1: 20)."""
+    n_particles: int = 4
+    """Monte-Carlo particles of the model-based cost ``J_L`` (0.1: 20; 0.2: 8). At 4 their
+    Monte-Carlo error stays well below the model's (docs/performance.md)."""
     direct_maxfun: int = 200
     """DIRECT budget (evaluations) of every policy search: the acquisition (MF, MBMF,
     MB+MF after K) and the model-based cost (MB, MB+MF before K); 0.1: 500."""
@@ -207,21 +226,22 @@ class Config:
     gp_mean: str = "zero"
     """Prior mean of the dynamics GPs: ``"zero"`` or ``"linear"`` (a least-squares linear map
     of ``(s, a)`` to the state change; the GPs model what it leaves)."""
-    gp_stop: str = "budget"
+    gp_stop: str = "progress"
     """When each L-BFGS-B run of the numpy dynamics fit stops: ``"budget"`` (after its 200
     iterations, the 0.2 behaviour) or ``"progress"`` (also once the bound has gained less
-    than 1e-4 per training point over 10 iterations; :data:`mbmf.models.gp.STOP_RULES`).
-    Version 0.3 candidate (docs/performance.md)."""
+    than 1e-4 per training point over 10 iterations; :data:`mbmf.models.gp.STOP_RULES`;
+    the default since 0.3, docs/performance.md)."""
     gp_screen: int = 0
     """Numpy dynamics fit: if positive, every start runs this many iterations and only the
-    best continues to the full budget; 0 (the 0.2 behaviour): every start runs it all.
-    Version 0.3 candidate (docs/performance.md)."""
-    gp_restart_growth: int = 0
+    best continues to the full budget; 0 (the default): every start runs it all. Screening
+    lost up to 6% of a refit's likelihood in the refit study (docs/performance.md)."""
+    gp_restart_growth: int = 25
     """Dynamics refits (``gp_refit="best"``): optimise all starts (GPy's default, the previous
     hyperparameters, the random restarts) only once the transitions have grown by this many
     percent since the last such refit; the refits between start from the previous
-    hyperparameters alone. 0 (the 0.2 behaviour): every refit optimises all starts.
-    Version 0.3 candidate (docs/performance.md; ``GPDynamics(restart_growth=...)``)."""
+    hyperparameters alone (the default since 0.3: 25, docs/performance.md;
+    ``GPDynamics(restart_growth=...)``). 0 (the 0.2 behaviour): every refit optimises all
+    starts."""
     surface_bounds: str = "standard"
     """Hyperparameter bounds of the response surface: ``"legacy"`` (the 0.1 bounds) or
     ``"standard"`` (bounds for standardised costs on the unit cube, docs/method.md; the

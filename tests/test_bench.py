@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -148,7 +151,8 @@ def test_bench_trials_compares_whole_trials_and_their_breakdown():
         log=lines.append,
     )
     row = r["trials"]["point-mass MB"]
-    for side in ("default", "candidate"):
+    assert r["baseline"] == {"n_particles": 8, "gp_stop": "budget", "gp_restart_growth": 0}
+    for side in ("baseline", "candidate"):
         parts = row[side]
         assert 0 < parts["refits"] and 0 < parts["search"]
         assert parts["surface"] == 0.0  # MB fits no response surface
@@ -156,11 +160,16 @@ def test_bench_trials_compares_whole_trials_and_their_breakdown():
         cfg = Config(**parts["config"])
         rerun = run_trial(cfg)
         assert rerun.final_cost == parts["final_cost"]
-    assert row["candidate"]["config"]["gp_stop"] == "progress"
-    assert row["default"]["config"]["gp_stop"] == "budget"
+    assert row["candidate"]["config"]["gp_screen"] == 5
+    assert row["baseline"]["config"]["gp_stop"] == "budget"  # 0.2.0's defaults
+    assert row["baseline"]["config"]["n_particles"] == 8  # the baseline's, over TINY's 4
     assert len(lines) == 1 and lines[0].startswith("point-mass MB: total")
     table = trials_markdown(r)
     assert "| point-mass MB |" in table and "`gp_screen=5`" in table
+    assert "`n_particles=8`, `gp_stop=budget`" in table
+    # A record of before the baseline was named (docs/bench_trials.json) still renders.
+    old = json.loads((Path(__file__).parents[1] / "docs" / "bench_trials.json").read_text())
+    assert "(the default settings -> `gp_stop=progress`, `n_particles=4`)" in trials_markdown(old)
 
 
 def test_bench_candidate_settings_are_checked():

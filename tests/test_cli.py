@@ -175,7 +175,7 @@ def test_run_then_status(tmp_path, capsys):
     assert "paper set, arm-push (20 iterations):" in out
     assert re.search(r"^ +MBMF \(F=10\) +0/30 +missing 30$", out, re.M)
     assert (
-        "point-mass MBMF (F=1) (2 iterations, n_init=2, n_particles=4, direct_maxfun=40, "
+        "point-mass MBMF (F=1) (2 iterations, n_init=2, direct_maxfun=40, "
         "gp_max_points=50, gp_restarts=0, surface_restarts=0): 2 trial(s)"
     ) in out
     assert "1 stored trial(s) of other package versions are ignored (0.0.1: 1)" in out
@@ -371,7 +371,7 @@ def test_reproduce_reads_the_released_set_and_never_computes_it(tmp_path, capsys
     assert f"this is mbmf {mbmf.__version__}, which cannot compute them" in captured.err
     assert not list(results.rglob("*.json.gz"))
     assert main([*args, "--version", "9.9"]) == 2
-    assert "--version must be one of 0.1.0, 0.2.0; got '9.9'" in capsys.readouterr().err
+    assert "--version must be one of 0.1.0, 0.2.0, 0.3.0; got '9.9'" in capsys.readouterr().err
 
 
 def test_status_of_another_version_and_of_this_one(tmp_path, capsys):

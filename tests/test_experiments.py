@@ -112,7 +112,7 @@ def test_paper_configs():
         default = Config(**{k: getattr(c, k) for k in own}).to_dict()
         assert c.to_dict() == default
         if c.uses_model:
-            assert (c.gp_refit, c.acquisition, c.polish, c.n_particles) == ("best", "logei", 600, 8)
+            assert (c.gp_refit, c.acquisition, c.polish, c.n_particles) == ("best", "logei", 600, 4)
     assert len(paper_configs("arm-push", trials=3)) == 8 * 3
     assert set(PAPER) == {"point-mass", "arm-push"}
     with pytest.raises(ConfigError, match="trials"):

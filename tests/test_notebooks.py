@@ -16,6 +16,7 @@ import pandas as pd
 import papermill
 import pytest
 
+import mbmf
 from mbmf import notebook
 from mbmf.config import PRESETS, Config
 from mbmf.paths import ROOT, notebooks_dir
@@ -83,7 +84,7 @@ def test_check_accepts_and_normalises():
         ),
         ({"preset": 1}, "parameter preset must be one of"),
         ({"version": "9.9"}, "parameter version (the package version of the result set shown)"),
-        ({"version": 0.1}, "must be one of '0.1.0', '0.2.0'; got 0.1"),
+        ({"version": 0.1}, "must be one of '0.1.0', '0.2.0', '0.3.0'; got 0.1"),
     ],
 )
 def test_check_rejects_bad_parameters(params, message):
@@ -198,7 +199,7 @@ def test_results_read_a_released_set_and_never_compute_into_it(tmp_path):
     assert set(frame["n_particles"]) == {20} and set(frame["acquisition"]) == {"ei"}
     with pytest.raises(OtherVersionError, match=r"1 trial\(s\) are not stored under version 0.1.0"):
         notebook.results("point-mass", ["MF"], trials=2, version="0.1.0", **small, **kw)
-    with pytest.raises(OtherVersionError, match="-p version '0.2.0'"):
+    with pytest.raises(OtherVersionError, match=f"-p version '{mbmf.__version__}'"):
         notebook.results("point-mass", ["MB"], trials=1, version="0.1.0", **small, **kw)
     assert len(list(tmp_path.rglob("*.json.gz"))) == 1
     # The current version's set is another one: computed where missing, stored apart.

@@ -172,10 +172,18 @@ def test_fields_added_later_enter_the_key_only_when_changed():
     old_fields = {k: v for k, v in cfg.to_dict().items() if k not in KEYED_IF_CHANGED}
     text = canonical_json({"config": old_fields, "version": mbmf.__version__})
     assert config_key(cfg) == hashlib.sha256(text.encode()).hexdigest()
-    # Today's defaults differ from those values where 0.2.0 changed them: they are keyed.
+    # Today's defaults differ from those values where 0.2.0 and 0.3.0 changed them: keyed.
     default = Config(task="arm-push", method="mbmf", F=10, seed=3)
     keyed = {k for k in KEYED_IF_CHANGED if getattr(default, k) != KEYED_IF_CHANGED[k]}
-    assert keyed == {"gp_fit", "gp_refit", "surface_bounds", "acquisition", "polish"}
+    assert keyed == {
+        "gp_fit",
+        "gp_refit",
+        "surface_bounds",
+        "acquisition",
+        "polish",
+        "gp_stop",
+        "gp_restart_growth",
+    }
     text = canonical_json(
         {
             "config": {**old_fields, **{k: getattr(default, k) for k in keyed}},
