@@ -1,16 +1,22 @@
-"""A version's candidate settings against the defaults on the design seeds, paired by seed.
+"""Candidate settings against a baseline on the design seeds, paired by seed.
 
-    python scripts/candidate_study.py --seeds 100 110 --jobs 2 \\
-        --candidate gp_stop=progress n_particles=4 gp_restart_growth=25
+    python scripts/candidate_study.py --seeds 100 110 --jobs 2     # 0.2.0's defaults vs 0.3.0's
+    python scripts/candidate_study.py --seeds 100 110 --candidate gp_stop=progress n_particles=4
 
 Runs MB and MBMF (F=1), the trials with the most model work, on both tasks at the paper's
-iterations, once with this version's defaults and once with the candidate settings, seed by
+iterations, once with the baseline settings (default: version ``mbmf.bench.BASELINE_VERSION``'s
+defaults) and once with the candidate settings (default: this version's defaults), seed by
 seed (every trial of a seed before the next seed, so that a partial study stays paired), and
 stores each trial as it finishes (``mbmf.results.ResultStore``: an interrupted study resumes).
 Then prints, per task and method, the final best cost of both sides (mean +- standard error),
-the paired difference candidate - default (mean +- SE, and the t statistic) and the compute
+the paired difference candidate - baseline (mean +- SE, and the t statistic) and the compute
 (sum of ``compute_seconds``) of both sides and its ratio. Design seeds only (100-129): the
-paper seeds are for reporting. ``--report-only`` prints what is stored.
+paper seeds are for reporting. ``--report-only`` prints what is stored; ``--version`` reads
+(or, for this version, computes) the trials of that package version. The study that chose
+0.3.0's defaults ran with 0.2.0's code; its trials are read with
+
+    python scripts/candidate_study.py --report-only --version 0.2.0 \\
+        --candidate gp_stop=progress n_particles=4 gp_restart_growth=25
 """
 
 from __future__ import annotations
@@ -20,8 +26,9 @@ import time
 
 import numpy as np
 
-from mbmf.bench import CANDIDATE, parse_settings
-from mbmf.config import Config
+import mbmf
+from mbmf.bench import BASELINE_VERSION, CANDIDATE, parse_settings
+from mbmf.config import Config, preset_settings
 from mbmf.experiments import PAPER, compute_seconds, run_sweep
 from mbmf.results import ResultStore
 
@@ -37,21 +44,25 @@ def configs(task: str, seed: int, settings: dict) -> list[Config]:
     ]
 
 
-def report(store: ResultStore, tasks, seeds: range, candidate: dict) -> str:
+def _text(settings: dict) -> str:
+    return " ".join(f"{k}={v}" for k, v in settings.items()) or "the defaults"
+
+
+def report(store: ResultStore, tasks, seeds: range, baseline: dict, candidate: dict) -> str:
     """The paired table of every stored pair."""
-    cand = " ".join(f"{k}={v}" for k, v in candidate.items())
     lines = [
-        f"defaults against the candidate ({cand}), design seeds {seeds.start}-{seeds.stop - 1}:",
+        f"mbmf {store.version} trials: baseline ({_text(baseline)}) against the candidate "
+        f"({_text(candidate)}), design seeds {seeds.start}-{seeds.stop - 1}:",
         "",
-        "| task | method | pairs | default | candidate | candidate - default | t "
-        "| compute default / candidate (core-s per trial) | ratio |",
+        "| task | method | pairs | baseline | candidate | candidate - baseline | t "
+        "| compute baseline / candidate (core-s per trial) | ratio |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for task in tasks:
         for i in range(len(TRIALS)):
             d_cost, c_cost, d_sec, c_sec = [], [], [], []
             for seed in seeds:
-                d = store.load(configs(task, seed, {})[i])
+                d = store.load(configs(task, seed, baseline)[i])
                 c = store.load(configs(task, seed, candidate)[i])
                 if d is None or c is None:
                     continue
@@ -85,24 +96,42 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--task", action="append", help="task (repeatable; default both)")
     p.add_argument("--seeds", type=int, nargs=2, default=(100, 110), metavar=("FIRST", "STOP"))
-    p.add_argument("--candidate", nargs="+", metavar="FIELD=VALUE", help="default: bench's")
+    p.add_argument(
+        "--candidate", nargs="+", metavar="FIELD=VALUE", help="default: this version's defaults"
+    )
+    p.add_argument(
+        "--baseline",
+        nargs="+",
+        metavar="FIELD=VALUE",
+        help=f"default: version {BASELINE_VERSION}'s defaults",
+    )
+    p.add_argument("--version", default=None, help="package version of the trials (default: this)")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--report-only", action="store_true", help="report what is stored")
     a = p.parse_args()
     if a.seeds[0] < 100:
         p.error("design seeds only (100-129): the paper seeds 0-29 are for reporting")
     candidate = parse_settings(a.candidate) if a.candidate else dict(CANDIDATE)
+    if a.baseline:
+        baseline = parse_settings(a.baseline)
+    else:
+        baseline = preset_settings("paper", BASELINE_VERSION)
     tasks = a.task or ["point-mass", "arm-push"]
     seeds = range(*a.seeds)
-    store = ResultStore()
+    version = a.version or mbmf.__version__
+    store = ResultStore(version=version)
     if not a.report_only:
+        if version != mbmf.__version__:
+            p.error(
+                f"mbmf {version} trials are read only (--report-only): this is {mbmf.__version__}"
+            )
         store.check_writable()
         t0 = time.perf_counter()
         for seed in seeds:
-            todo = [c for t in tasks for s in ({}, candidate) for c in configs(t, seed, s)]
+            todo = [c for t in tasks for s in (baseline, candidate) for c in configs(t, seed, s)]
             run_sweep(todo, store, jobs=a.jobs, progress=False)
             print(f"seed {seed} stored ({(time.perf_counter() - t0) / 60:.1f} min)", flush=True)
-    print(report(store, tasks, seeds, candidate))
+    print(report(store, tasks, seeds, baseline, candidate))
 
 
 if __name__ == "__main__":
