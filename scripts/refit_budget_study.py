@@ -70,17 +70,18 @@ VARIANTS: dict[str, dict] = {
     "2 starts": {"restarts": 0},
     "2 starts + progress": {"restarts": 0, "stop": "progress"},
 }
-"""Attributes of :class:`mbmf.models.GPDynamics` changed from the defaults (``restarts`` 0:
+"""Attributes of :class:`mbmf.models.GPDynamics` changed from 0.2.0's refits (``restarts`` 0:
 only GPy's default start and the previous hyperparameters)."""
 
 
 CHAIN_VARIANTS: dict[str, dict] = {
-    "budget": {},
-    "progress": {"gp_stop": "progress"},
+    "budget": {"gp_stop": "budget", "gp_restart_growth": 0},
+    "progress": {"gp_stop": "progress", "gp_restart_growth": 0},
     "growth 25% + progress": {"gp_stop": "progress", "gp_restart_growth": 25},
     "growth 50% + progress": {"gp_stop": "progress", "gp_restart_growth": 50},
 }
-"""Config settings of the chains of ``--chain`` (``budget``: the defaults)."""
+"""Config settings of the chains of ``--chain`` (``budget``: 0.2.0's refits; 0.3.0's defaults
+are ``growth 25% + progress``)."""
 
 
 def trial_thetas(task: str, seed: int) -> tuple[list[np.ndarray], str]:
@@ -139,7 +140,9 @@ def timed_fit(model, data: Transitions, held: Transitions, rng, counter: Counter
 def study(task_name: str, seeds: range, counter: Counter) -> list[dict]:
     task = make_task(task_name)
     rows = []
-    base_cfg = Config(task=task_name, method="mb", iterations=ITERATIONS[task_name])
+    base_cfg = Config(  # 0.2.0's refits; VARIANTS change them
+        task=task_name, method="mb", iterations=ITERATIONS[task_name], **CHAIN_VARIANTS["budget"]
+    )
     for seed in seeds:
         thetas, source = trial_thetas(task_name, seed)
         parts = [rollout(task, th, seed=seed).transitions() for th in thetas]
