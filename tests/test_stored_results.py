@@ -1,8 +1,10 @@
 """The committed paper-scale results can be recomputed from scratch.
 
-Both result sets are checked: the released 0.1.0 set (its settings are
-``preset_settings("paper", "0.1.0")``, which this version still computes the same way) and
-this version's set, as far as it is stored (it is computed in blocks of seeds).
+The result sets checked: the released 0.1.0 set (its settings are
+``preset_settings("paper", "0.1.0")``, which this version still computes the same way), the
+set the notebooks show (``SHOWN_VERSION``, released as well: its settings are re-run by this
+version's code) and this version's set, as far as it is stored (it is computed in blocks of
+seeds; its tests skip while none of its trials is).
 
 Every random number of a trial comes from its seed and BLAS runs on one thread, so a trial
 re-run on the same kind of machine reproduces its stored records exactly (timings aside).
@@ -30,7 +32,7 @@ from mbmf.notebook import SHOWN_VERSION
 from mbmf.numerics import first_decision, same_numerics
 from mbmf.results import ResultStore, comparable
 
-VERSIONS = ["0.1.0", mbmf.__version__]
+VERSIONS = sorted({"0.1.0", SHOWN_VERSION, mbmf.__version__})
 
 
 @pytest.fixture(scope="module", params=VERSIONS)
