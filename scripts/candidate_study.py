@@ -92,6 +92,31 @@ def report(store: ResultStore, tasks, seeds: range, baseline: dict, candidate: d
     return "\n".join(lines)
 
 
+def mc_error_table(store: ResultStore, tasks, seeds: range, baseline: dict, candidate: dict) -> str:
+    """Median Monte-Carlo standard error of ``J_L`` and median model error ``|J_L - J|`` at
+    the proposals of the stored trials (MB and MBMF together), per task and side."""
+    lines = [
+        "",
+        "| task | side | proposals | median MC error of J_L | median abs(J_L - J) |",
+        "|---|---|---|---|---|",
+    ]
+    for task in tasks:
+        for side, settings in (("baseline", baseline), ("candidate", candidate)):
+            se, err = [], []
+            for seed in seeds:
+                for cfg in configs(task, seed, settings):
+                    result = store.load(cfg)
+                    for r in result.records if result is not None else []:
+                        if np.isfinite(r.model_cost):
+                            se.append(r.model_cost_se)
+                            err.append(abs(r.model_cost - r.cost))
+            if se:
+                lines.append(
+                    f"| {task} | {side} | {len(se)} | {np.median(se):.2f} | {np.median(err):.2f} |"
+                )
+    return "\n".join(lines)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--task", action="append", help="task (repeatable; default both)")
@@ -132,6 +157,7 @@ def main() -> None:
             run_sweep(todo, store, jobs=a.jobs, progress=False)
             print(f"seed {seed} stored ({(time.perf_counter() - t0) / 60:.1f} min)", flush=True)
     print(report(store, tasks, seeds, baseline, candidate))
+    print(mc_error_table(store, tasks, seeds, baseline, candidate))
 
 
 if __name__ == "__main__":
