@@ -276,9 +276,11 @@ class GPPredictor:
         # 1e-16 * cond(K_y) * variance (visible only where var is near the noise floor).
         quad = np.einsum("ibj,ibj->ib", G[:, :, :N], Kx if self.quadratic else G[:, :, :N])
         lap("row sums")
+        # (B, n) in C order, as callers reshape them per particle.
         mean = np.ascontiguousarray(G[:, :, N].T)
         # Latent variance clipped as GPy does (at 1e-15), then the likelihood noise.
-        var = np.maximum(self.variance[:, None] - quad, 1e-15).T + self.noise
+        var = np.ascontiguousarray(np.maximum(self.variance[:, None] - quad, 1e-15).T)
+        var += self.noise
         lap("assemble")
         return mean, var
 
