@@ -71,7 +71,7 @@ settings the defaults): with :data:`V02_SETTINGS`, the settings of the 0.1.0 pap
 
 V02_SETTINGS: dict[str, int | str] = {"n_particles": 8, "gp_stop": "budget", "gp_restart_growth": 0}
 """The defaults of version 0.2 where they differ from today's (0.3.0 made a model-based trial
-about 2.5x cheaper, docs/performance.md): the settings of the 0.2.0 paper set."""
+2-2.5x cheaper, docs/method.md): the settings of the 0.2.0 paper set."""
 
 GP_STOP_RULES = ("budget", "progress")
 """The names of :data:`mbmf.models.gp.STOP_RULES` (``Config.gp_stop``)."""
@@ -129,7 +129,7 @@ design seeds (docs/method.md): dynamics GPs fitted in numpy, 8 particles for ``J
 dynamics refits never worse than a fresh fit, response-surface bounds for standardised
 residuals, log expected improvement with a logged fallback when it is flat, and DIRECT
 (200 evaluations) followed by local polishing (600) in every policy search; since 0.3.0 a
-model-based trial at about 2.5x less compute (4 particles, the dynamics fit stopped on the
+model-based trial at 2-2.5x less compute (4 particles, the dynamics fit stopped on the
 bound's progress, all-starts refits only after the data grew by a quarter; docs/performance.md).
 ``"revised"`` is the same settings under the name the design studies used. ``"fast"`` searches with
 DIRECT 100 + polish 200 (about half the compute of a model-based trial). ``"legacy"`` is
@@ -190,7 +190,8 @@ class Config:
     of a trial; they are not counted in ``iterations``."""
     n_particles: int = 4
     """Monte-Carlo particles of the model-based cost ``J_L`` (0.1: 20; 0.2: 8). At 4 their
-    Monte-Carlo error stays well below the model's (docs/performance.md)."""
+    Monte-Carlo error is a third of the model's error on the arm and a quarter on the point
+    mass (the design-seed trials, docs/method.md)."""
     direct_maxfun: int = 200
     """DIRECT budget (evaluations) of every policy search: the acquisition (MF, MBMF,
     MB+MF after K) and the model-based cost (MB, MB+MF before K); 0.1: 500."""
