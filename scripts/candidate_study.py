@@ -44,6 +44,13 @@ def configs(task: str, seed: int, settings: dict) -> list[Config]:
     ]
 
 
+def ms(x) -> str:
+    """``"mean ± SE"`` of ``x``."""
+    x = np.asarray(x)
+    s = x.std(ddof=1) / np.sqrt(len(x)) if len(x) > 1 else float("nan")
+    return f"{x.mean():.2f} ± {s:.2f}"
+
+
 def _text(settings: dict) -> str:
     return " ".join(f"{k}={v}" for k, v in settings.items()) or "the defaults"
 
@@ -77,11 +84,6 @@ def report(store: ResultStore, tasks, seeds: range, baseline: dict, candidate: d
             diff = np.array(c_cost) - np.array(d_cost)
             se = diff.std(ddof=1) / np.sqrt(n) if n > 1 else float("nan")
             t = diff.mean() / se if n > 1 and se > 0 else float("nan")
-
-            def ms(x):
-                x = np.asarray(x)
-                s = x.std(ddof=1) / np.sqrt(len(x)) if len(x) > 1 else float("nan")
-                return f"{x.mean():.2f} ± {s:.2f}"
 
             lines.append(
                 f"| {task} | {label} | {n} | {ms(d_cost)} | {ms(c_cost)} | "
