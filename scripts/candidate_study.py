@@ -36,11 +36,14 @@ TRIALS = (("mb", 1), ("mbmf", 1))
 """``(method, F)`` of the study: MB and MBMF with its refit every iteration."""
 
 
-def configs(task: str, seed: int, settings: dict) -> list[Config]:
-    """The study's trials of one task and seed under ``settings``."""
+def configs(task: str, seed: int, settings: dict, methods=None) -> list[Config]:
+    """The study's trials of one task and seed under ``settings`` (``methods``: a subset of
+    the methods of ``TRIALS``, default all)."""
     its = PAPER[task].iterations
     return [
-        Config(task=task, method=m, F=F, iterations=its, seed=seed, **settings) for m, F in TRIALS
+        Config(task=task, method=m, F=F, iterations=its, seed=seed, **settings)
+        for m, F in TRIALS
+        if methods is None or m in methods
     ]
 
 
@@ -122,6 +125,19 @@ def mc_error_table(store: ResultStore, tasks, seeds: range, baseline: dict, cand
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--task", action="append", help="task (repeatable; default both)")
+    p.add_argument(
+        "--method",
+        action="append",
+        choices=[m for m, _ in TRIALS],
+        help="method (repeatable; default MB and MBMF F=1)",
+    )
+    p.add_argument(
+        "--seeds-per-sweep",
+        type=int,
+        default=1,
+        metavar="N",
+        help="seeds submitted to the pool at once (more keeps both cores busy; default 1)",
+    )
     p.add_argument("--seeds", type=int, nargs=2, default=(100, 110), metavar=("FIRST", "STOP"))
     p.add_argument(
         "--candidate", nargs="+", metavar="FIELD=VALUE", help="default: this version's defaults"
@@ -154,10 +170,22 @@ def main() -> None:
             )
         store.check_writable()
         t0 = time.perf_counter()
-        for seed in seeds:
-            todo = [c for t in tasks for s in (baseline, candidate) for c in configs(t, seed, s)]
+        n = max(1, a.seeds_per_sweep)
+        for first in range(seeds.start, seeds.stop, n):
+            block = range(first, min(first + n, seeds.stop))
+            todo = [
+                c
+                for seed in block
+                for t in tasks
+                for s in (baseline, candidate)
+                for c in configs(t, seed, s, a.method)
+            ]
             run_sweep(todo, store, jobs=a.jobs, progress=False)
-            print(f"seed {seed} stored ({(time.perf_counter() - t0) / 60:.1f} min)", flush=True)
+            print(
+                f"seeds {block.start}-{block.stop - 1} stored "
+                f"({(time.perf_counter() - t0) / 60:.1f} min)",
+                flush=True,
+            )
     print(report(store, tasks, seeds, baseline, candidate))
     print(mc_error_table(store, tasks, seeds, baseline, candidate))
 
