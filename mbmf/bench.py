@@ -913,20 +913,18 @@ version's defaults (since 0.3.0 the stop on the bound's progress, 4 particles an
 refits only after the data grew by a quarter; docs/performance.md)."""
 
 
-def parse_settings(items: list[str]) -> dict[str, int | str]:
-    """``["gp_stop=progress", "n_particles=4"]`` -> Config settings (ints where a field is
-    an int); a :class:`mbmf.config.ConfigError` names a wrong field or value."""
-    from dataclasses import fields
+def parse_settings(items: list[str]) -> dict[str, bool | int | float | str]:
+    """``["gp_stop=progress", "n_particles=4"]`` -> Config settings, each value as its
+    field's type (:func:`mbmf.config.parse_value`); a :class:`mbmf.config.ConfigError`
+    names a wrong field or value."""
+    from mbmf.config import ConfigError, parse_value
 
-    from mbmf.config import ConfigError
-
-    types = {f.name: f.type for f in fields(Config)}
-    out: dict[str, int | str] = {}
+    out: dict[str, bool | int | float | str] = {}
     for item in items:
         name, sep, value = item.partition("=")
-        if not sep or name not in types:
+        if not sep:
             raise ConfigError(f"expected FIELD=VALUE with a Config field; got {item!r}")
-        out[name] = int(value) if types[name] in ("int", int) else value
+        out[name] = parse_value(name, value)
     Config(**out)  # checks the values
     return out
 

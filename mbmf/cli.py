@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["main", "build_parser"]
+__all__ = ["add_field_options", "build_parser", "main"]
 
 # Config fields with their own options (the rest are generated from Config).
 _EXPLICIT = {"task", "method", "F", "K", "seed"}
@@ -71,22 +71,50 @@ def _config_defaults() -> dict:
     return {f.name: f.default for f in fields(Config) if f.default is not MISSING}
 
 
-def _first_doc_line(name: str) -> str:
-    import ast
-    import inspect
+def _first_sentence(doc: str, name: str) -> str:
+    """The first sentence of a field's documentation (``name`` if it has none)."""
+    return doc.split(". ")[0].rstrip(".") if doc else name
 
-    from mbmf import config as config_module
 
-    tree = ast.parse(inspect.getsource(config_module.Config))
-    body = tree.body[0].body
-    for i, node in enumerate(body):
-        target = getattr(node, "target", None)
-        if isinstance(node, ast.AnnAssign) and getattr(target, "id", None) == name:
-            nxt = body[i + 1] if i + 1 < len(body) else None
-            if isinstance(nxt, ast.Expr) and isinstance(getattr(nxt, "value", None), ast.Constant):
-                text = " ".join(str(nxt.value.value).replace("``", "").split())
-                return text.split(". ")[0].rstrip(".")
-    return name
+def add_field_options(
+    parser: argparse.ArgumentParser,
+    cls: type,
+    *,
+    skip: Sequence[str] = (),
+    aliases: dict[str, list[str]] | None = None,
+) -> None:
+    """An option per field of the dataclass ``cls`` (not in ``skip``), generated from the
+    fields, their types and their documentation (:func:`mbmf.config.setting`): ``--name``
+    (underscores as dashes) with the first sentence of its documentation as help; a bool
+    field as ``--name`` / ``--no-name``, the others parsed by
+    :func:`mbmf.config.parse_value`. An option not given is absent from the parsed
+    namespace (its value then comes from a preset or the field's default)."""
+    from mbmf.config import ConfigError, field_docs, field_types, parse_value
+
+    docs, kinds = field_docs(cls), field_types(cls)
+    for f in fields(cls):
+        if f.name in skip:
+            continue
+        flags = ["--" + f.name.replace("_", "-"), *(aliases or {}).get(f.name, [])]
+        text = f"{_first_sentence(docs[f.name], f.name)} (default {f.default})"
+        if kinds[f.name] is bool:
+            parser.add_argument(
+                *flags,
+                dest=f.name,
+                action=argparse.BooleanOptionalAction,
+                default=argparse.SUPPRESS,
+                help=text,
+            )
+            continue
+
+        def convert(text: str, name: str = f.name):
+            try:
+                return parse_value(name, text, cls)
+            except ConfigError as err:
+                raise argparse.ArgumentTypeError(str(err)) from None
+
+        convert.__name__ = kinds[f.name].__name__  # argparse names it in its message
+        parser.add_argument(*flags, dest=f.name, type=convert, default=argparse.SUPPRESS, help=text)
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:
@@ -196,17 +224,10 @@ def _add_config_options(run: argparse.ArgumentParser, defaults: dict) -> None:
     )
     run.add_argument("--trials", type=int, default=30, help="number of trials (default 30)")
     run.add_argument("--seed-start", type=int, default=0, help="seed of the first trial")
-    for name, default in defaults.items():
-        if name in _EXPLICIT:
-            continue
-        flags = ["--" + name.replace("_", "-"), *_ALIASES.get(name, [])]
-        run.add_argument(
-            *flags,
-            dest=name,
-            type=type(default),
-            default=argparse.SUPPRESS,  # not given: the preset's value, else Config's
-            help=f"{_first_doc_line(name)} (default {default})",
-        )
+    from mbmf.config import Config
+
+    # Not given: the preset's value, else Config's.
+    add_field_options(run, Config, skip=tuple(_EXPLICIT), aliases=_ALIASES)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -8,7 +8,10 @@ from __future__ import annotations
 
 import numbers
 import re
-from dataclasses import asdict, dataclass, fields
+import typing
+from dataclasses import asdict, dataclass, field, fields
+
+import numpy as np
 
 __all__ = [
     "Config",
@@ -21,8 +24,12 @@ __all__ = [
     "RELEASED",
     "V01_SETTINGS",
     "ConfigError",
+    "field_docs",
+    "field_types",
+    "parse_value",
     "preset_settings",
     "schedule_error",
+    "setting",
 ]
 
 METHODS = ("mf", "mb", "mb+mf", "mbmf", "random")
@@ -163,6 +170,13 @@ def preset_settings(name: str, version: str | None = None) -> dict[str, int | st
     return dict(presets[name])
 
 
+def setting(default: bool | int | float | str, doc: str):
+    """A :class:`Config` field: its default and its documentation, kept together in the
+    field's metadata (``dataclasses.fields(Config)[i].metadata["doc"]``) so that the command
+    line, the notebooks and the docs read it at run time (:func:`field_docs`)."""
+    return field(default=default, metadata={"doc": " ".join(doc.replace("``", "").split())})
+
+
 @dataclass(frozen=True)
 class Config:
     """One trial of one method on one task.
@@ -171,125 +185,174 @@ class Config:
     MBMF, ``K`` to 0 unless it is MB+MF) so that equal trials have equal configurations.
     """
 
-    task: str = "point-mass"
-    """Registered task name (``mbmf.task_names()``)."""
-    method: str = "mbmf"
-    """``"mf"`` (BO, constant prior), ``"mb"`` (model-based policy search), ``"mb+mf"``
-    (MB for ``K`` iterations, then BO on every cost seen), ``"mbmf"`` (BO with the
-    model-based prior mean, Algorithm 1) or ``"random"`` (random search: every iteration
-    runs a fresh ``theta ~ N(0, I)`` clipped to the box; the reference, not a learner)."""
-    F: int = 1
-    """MBMF: refit the dynamics model and redefine ``J_L`` every ``F`` iterations."""
-    K: int = 0
-    """MB+MF: number of MB iterations before switching to BO (``1 <= K < iterations``)."""
-    iterations: int = 25
-    """Executions on the real system after the initial policies (the x axis of the paper's
-    learning curves)."""
-    n_init: int = 3
-    """Initial policies ``theta ~ N(0, I)`` (Algorithm 1, line 1), the same for every method
-    of a trial; they are not counted in ``iterations``."""
-    n_particles: int = 4
-    """Monte-Carlo particles of the model-based cost ``J_L`` (0.1: 20; 0.2: 8). At 4 their
-    Monte-Carlo error is a third of the model's error on the arm and a quarter on the point
-    mass (the design-seed trials, docs/method.md)."""
-    direct_maxfun: int = 200
-    """DIRECT budget (evaluations) of every policy search: the acquisition (MF, MBMF,
-    MB+MF after K) and the model-based cost (MB, MB+MF before K); 0.1: 500."""
-    gp_max_points: int = 1000
-    """Bound on the dynamics GPs' training set (farthest-point subset beyond it, the newest
-    quarter always kept)."""
-    gp_inducing: int = 100
-    """Inducing inputs of each sparse (VFE) dynamics GP (at least 2); 0 for exact GPs."""
-    gp_restarts: int = 2
-    """Random restarts of the first dynamics-model fit (later fits warm-start)."""
-    gp_fit: str = "numpy"
-    """How the sparse dynamics GPs are fitted: ``"gpy"`` (GPy's optimiser, the 0.1
-    default) or ``"numpy"`` (the default: the same bound, starts, bounds and L-BFGS-B
-    limits, evaluated in numpy without GPy's parameter framework: 3.3-4.8x faster per fit
-    in the benchmark, 13x over the model fits of the whole paper; results differ by
-    optimiser path;
-    :class:`mbmf.models.GPDynamics`, ``fit_backend``)."""
-    surface_restarts: int = 2
-    """Random restarts of each response-surface fit (besides GPy's default start; the loop
-    builds a new surface every iteration)."""
-    surface_lengthscale_prior: int = 1
-    """1: the response surface's hyperparameters are MAP with a dimension-scaled log-normal
-    prior on the lengthscale (the default, for every BO method alike); 0: plain ML-II, as
-    the paper's text says (see docs/method.md)."""
-    model: str = "gp"
-    """Dynamics model ``f_L`` (Remark 2): ``"gp"`` (learned GPs, :class:`mbmf.models.GPDynamics`)
-    or the name of a registered model (``mbmf.models.model_names()``, e.g. the simulator
-    models of the model-bias study). Part of the store key when not ``"gp"``."""
-    gp_refit: str = "best"
-    """How later dynamics fits start: ``"warm"`` (only from the previous hyperparameters, the
-    0.1 behaviour) or ``"best"`` (GPy's default start, the previous hyperparameters and fresh
-    random restarts, the best kept: never worse than a fresh fit; the default)."""
-    gp_mean: str = "zero"
-    """Prior mean of the dynamics GPs: ``"zero"`` or ``"linear"`` (a least-squares linear map
-    of ``(s, a)`` to the state change; the GPs model what it leaves)."""
-    gp_stop: str = "progress"
-    """When each L-BFGS-B run of the numpy dynamics fit stops: ``"budget"`` (after its 200
-    iterations, the 0.2 behaviour) or ``"progress"`` (also once the bound has gained less
-    than 1e-4 per training point over 10 iterations; :data:`mbmf.models.gp.STOP_RULES`;
-    the default since 0.3, docs/performance.md)."""
-    gp_screen: int = 0
-    """Numpy dynamics fit: if positive, every start runs this many iterations and only the
-    best continues to the full budget; 0 (the default): every start runs it all. Screening
-    lost up to 6% of a refit's likelihood in the refit study (docs/performance.md)."""
-    gp_restart_growth: int = 25
-    """Dynamics refits (``gp_refit="best"``): optimise all starts (GPy's default, the previous
-    hyperparameters, the random restarts) only once the transitions have grown by this many
-    percent since the last such refit; the refits between start from the previous
-    hyperparameters alone (the default since 0.3: 25, docs/performance.md;
-    ``GPDynamics(restart_growth=...)``). 0 (the 0.2 behaviour): every refit optimises all
-    starts."""
-    surface_bounds: str = "standard"
-    """Hyperparameter bounds of the response surface: ``"legacy"`` (the 0.1 bounds) or
-    ``"standard"`` (bounds for standardised costs on the unit cube, docs/method.md; the
-    default)."""
-    surface_warp: str = "none"
-    """Output warping of the response surface: ``"none"`` or ``"log"`` (the surface models
-    ``log J``, prior ``log J_L``: costs stay positive)."""
-    acquisition: str = "logei"
-    """``"ei"`` (expected improvement in plain floating point, the 0.1 behaviour) or
-    ``"logei"`` (log expected improvement, stable in the tails; a flat acquisition falls
-    back to the posterior mean's minimiser, logged; the default)."""
-    polish: int = 600
-    """Evaluations of local polishing after DIRECT in every policy search (the acquisition
-    and MB's ``argmin J_L``); 0: DIRECT alone (the 0.1 default)."""
-    refit: str = "period"
-    """MBMF: when the dynamics model is refitted and ``J_L`` redefined (Algorithm 1, lines
-    12-14): ``"period"`` (every ``F`` iterations, the paper) or ``"auto"`` (after an
-    iteration where the prior was wrong by more than ``refit_z`` of the errors the response
-    surface expects of it, :meth:`mbmf.surface.ResponseSurface.prior_error`; label
-    ``MBMF (F=auto)``, ``F`` unused). Beyond the paper (its Section 7: "systematically
-    finding the optimal update frequency")."""
-    refit_z: int = 3
-    """MBMF with ``refit="auto"``: the prior's error at the newest policy (in the standard
-    deviations the response surface expects of it) above which the model is refitted.
-    Provisional: to be chosen on the design seeds (docs/method.md)."""
-    prior: str = "mean"
-    """MBMF: the model's part of the response surface: ``"mean"`` (``J_L`` as its prior
-    mean, Algorithm 1) or ``"distribution"`` (also the covariance of the Monte-Carlo
-    particle costs of ``J_L`` added to its kernel, the paper's footnote to Section 5:
-    "treat the full cost distribution as a prior"; :class:`mbmf.surface.ParticleCovariance`).
-    Needs ``surface_warp="none"``."""
-    seed: int = 0
-    """Trial seed: fixes the initial policies, the common random numbers and all restarts."""
+    task: str = setting(
+        "point-mass",
+        """Registered task name (``mbmf.task_names()``).""",
+    )
+    method: str = setting(
+        "mbmf",
+        """``"mf"`` (BO, constant prior), ``"mb"`` (model-based policy search), ``"mb+mf"``
+        (MB for ``K`` iterations, then BO on every cost seen), ``"mbmf"`` (BO with the
+        model-based prior mean, Algorithm 1) or ``"random"`` (random search: every iteration
+        runs a fresh ``theta ~ N(0, I)`` clipped to the box; the reference, not a learner).""",
+    )
+    F: int = setting(
+        1,
+        """MBMF: refit the dynamics model and redefine ``J_L`` every ``F`` iterations.""",
+    )
+    K: int = setting(
+        0,
+        """MB+MF: number of MB iterations before switching to BO (``1 <= K < iterations``).""",
+    )
+    iterations: int = setting(
+        25,
+        """Executions on the real system after the initial policies (the x axis of the paper's
+        learning curves).""",
+    )
+    n_init: int = setting(
+        3,
+        """Initial policies ``theta ~ N(0, I)`` (Algorithm 1, line 1), the same for every method
+        of a trial; they are not counted in ``iterations``.""",
+    )
+    n_particles: int = setting(
+        4,
+        """Monte-Carlo particles of the model-based cost ``J_L`` (0.1: 20; 0.2: 8). At 4 their
+        Monte-Carlo error is a third of the model's error on the arm and a quarter on the point
+        mass (the design-seed trials, docs/method.md).""",
+    )
+    direct_maxfun: int = setting(
+        200,
+        """DIRECT budget (evaluations) of every policy search: the acquisition (MF, MBMF,
+        MB+MF after K) and the model-based cost (MB, MB+MF before K); 0.1: 500.""",
+    )
+    gp_max_points: int = setting(
+        1000,
+        """Bound on the dynamics GPs' training set (farthest-point subset beyond it, the newest
+        quarter always kept).""",
+    )
+    gp_inducing: int = setting(
+        100,
+        """Inducing inputs of each sparse (VFE) dynamics GP (at least 2); 0 for exact GPs.""",
+    )
+    gp_restarts: int = setting(
+        2,
+        """Random restarts of the first dynamics-model fit (later fits warm-start).""",
+    )
+    gp_fit: str = setting(
+        "numpy",
+        """How the sparse dynamics GPs are fitted: ``"gpy"`` (GPy's optimiser, the 0.1
+        default) or ``"numpy"`` (the default: the same bound, starts, bounds and L-BFGS-B
+        limits, evaluated in numpy without GPy's parameter framework: 3.3-4.8x faster per fit
+        in the benchmark, 13x over the model fits of the whole paper; results differ by
+        optimiser path;
+        :class:`mbmf.models.GPDynamics`, ``fit_backend``).""",
+    )
+    surface_restarts: int = setting(
+        2,
+        """Random restarts of each response-surface fit (besides GPy's default start; the loop
+        builds a new surface every iteration).""",
+    )
+    surface_lengthscale_prior: int = setting(
+        1,
+        """1: the response surface's hyperparameters are MAP with a dimension-scaled log-normal
+        prior on the lengthscale (the default, for every BO method alike); 0: plain ML-II, as
+        the paper's text says (see docs/method.md).""",
+    )
+    model: str = setting(
+        "gp",
+        """Dynamics model ``f_L`` (Remark 2): ``"gp"`` (learned GPs,
+        :class:`mbmf.models.GPDynamics`) or the name of a registered model
+        (``mbmf.models.model_names()``, e.g. the simulator models of the model-bias study).
+        Part of the store key when not ``"gp"``.""",
+    )
+    gp_refit: str = setting(
+        "best",
+        """How later dynamics fits start: ``"warm"`` (only from the previous hyperparameters, the
+        0.1 behaviour) or ``"best"`` (GPy's default start, the previous hyperparameters and fresh
+        random restarts, the best kept: never worse than a fresh fit; the default).""",
+    )
+    gp_mean: str = setting(
+        "zero",
+        """Prior mean of the dynamics GPs: ``"zero"`` or ``"linear"`` (a least-squares linear map
+        of ``(s, a)`` to the state change; the GPs model what it leaves).""",
+    )
+    gp_stop: str = setting(
+        "progress",
+        """When each L-BFGS-B run of the numpy dynamics fit stops: ``"budget"`` (after its 200
+        iterations, the 0.2 behaviour) or ``"progress"`` (also once the bound has gained less
+        than 1e-4 per training point over 10 iterations; :data:`mbmf.models.gp.STOP_RULES`;
+        the default since 0.3, docs/performance.md).""",
+    )
+    gp_screen: int = setting(
+        0,
+        """Numpy dynamics fit: if positive, every start runs this many iterations and only the
+        best continues to the full budget; 0 (the default): every start runs it all. Screening
+        lost up to 6% of a refit's likelihood in the refit study (docs/performance.md).""",
+    )
+    gp_restart_growth: int = setting(
+        25,
+        """Dynamics refits (``gp_refit="best"``): optimise all starts (GPy's default, the previous
+        hyperparameters, the random restarts) only once the transitions have grown by this many
+        percent since the last such refit; the refits between start from the previous
+        hyperparameters alone (the default since 0.3: 25, docs/performance.md;
+        ``GPDynamics(restart_growth=...)``). 0 (the 0.2 behaviour): every refit optimises all
+        starts.""",
+    )
+    surface_bounds: str = setting(
+        "standard",
+        """Hyperparameter bounds of the response surface: ``"legacy"`` (the 0.1 bounds) or
+        ``"standard"`` (bounds for standardised costs on the unit cube, docs/method.md; the
+        default).""",
+    )
+    surface_warp: str = setting(
+        "none",
+        """Output warping of the response surface: ``"none"`` or ``"log"`` (the surface models
+        ``log J``, prior ``log J_L``: costs stay positive).""",
+    )
+    acquisition: str = setting(
+        "logei",
+        """``"ei"`` (expected improvement in plain floating point, the 0.1 behaviour) or
+        ``"logei"`` (log expected improvement, stable in the tails; a flat acquisition falls
+        back to the posterior mean's minimiser, logged; the default).""",
+    )
+    polish: int = setting(
+        600,
+        """Evaluations of local polishing after DIRECT in every policy search (the acquisition
+        and MB's ``argmin J_L``); 0: DIRECT alone (the 0.1 default).""",
+    )
+    refit: str = setting(
+        "period",
+        """MBMF: when the dynamics model is refitted and ``J_L`` redefined (Algorithm 1, lines
+        12-14): ``"period"`` (every ``F`` iterations, the paper) or ``"auto"`` (after an
+        iteration where the prior was wrong by more than ``refit_z`` of the errors the response
+        surface expects of it, :meth:`mbmf.surface.ResponseSurface.prior_error`; label
+        ``MBMF (F=auto)``, ``F`` unused). Beyond the paper (its Section 7: "systematically
+        finding the optimal update frequency").""",
+    )
+    refit_z: int = setting(
+        3,
+        """MBMF with ``refit="auto"``: the prior's error at the newest policy (in the standard
+        deviations the response surface expects of it) above which the model is refitted.
+        Provisional: to be chosen on the design seeds (docs/method.md).""",
+    )
+    prior: str = setting(
+        "mean",
+        """MBMF: the model's part of the response surface: ``"mean"`` (``J_L`` as its prior
+        mean, Algorithm 1) or ``"distribution"`` (also the covariance of the Monte-Carlo
+        particle costs of ``J_L`` added to its kernel, the paper's footnote to Section 5:
+        "treat the full cost distribution as a prior"; :class:`mbmf.surface.ParticleCovariance`).
+        Needs ``surface_warp="none"``.""",
+    )
+    seed: int = setting(
+        0,
+        """Trial seed: fixes the initial policies, the common random numbers and all restarts.""",
+    )
 
     def __post_init__(self) -> None:
         from mbmf.task import task_names
 
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.type == "int" or f.type is int:
-                if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-                    raise ConfigError(
-                        f"{f.name} must be an integer, got {value!r} ({type(value).__name__})"
-                    )
-                object.__setattr__(self, f.name, int(value))
-            elif not isinstance(value, str):
-                raise ConfigError(f"{f.name} must be a string, got {value!r}")
+        for name, kind in field_types().items():
+            object.__setattr__(self, name, _checked(name, kind, getattr(self, name)))
         method = self.method.lower().replace("_", "+")
         if method not in METHODS:
             raise ConfigError(f"method must be one of {', '.join(METHODS)}; got {self.method!r}")
@@ -378,6 +441,71 @@ class Config:
     def replace(self, **changes) -> Config:
         """A copy with some fields changed (validated again)."""
         return Config(**{**self.to_dict(), **changes})
+
+
+_KIND_NAMES = {
+    bool: "a bool (True or False)",
+    int: "an integer",
+    float: "a number",
+    str: "a string",
+}
+
+
+def _checked(name: str, kind: type, value):
+    """``value`` as the field's type (numpy scalars to Python's), or a :class:`ConfigError`.
+    A bool is not an integer here, and an integer is a number but not a bool."""
+    if kind is bool:
+        ok = isinstance(value, (bool, np.bool_))
+    elif kind is int:
+        ok = isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
+    elif kind is float:
+        ok = isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+    else:
+        ok = isinstance(value, kind)
+    if not ok:
+        raise ConfigError(
+            f"{name} must be {_KIND_NAMES.get(kind, kind.__name__)}, got {value!r} "
+            f"({type(value).__name__})"
+        )
+    return kind(value)
+
+
+def field_types(cls: type | None = None) -> dict[str, type]:
+    """Each field of the dataclass ``cls`` (default :class:`Config`) and its type, resolved
+    (``bool``, ``int``, ``float`` or ``str``)."""
+    cls = Config if cls is None else cls
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in fields(cls)}
+
+
+def field_docs(cls: type | None = None) -> dict[str, str]:
+    """Each field of the dataclass ``cls`` (default :class:`Config`) and its documentation
+    (:func:`setting`; ``""`` for a field without)."""
+    cls = Config if cls is None else cls
+    return {f.name: f.metadata.get("doc", "") for f in fields(cls)}
+
+
+def parse_value(name: str, text: str, cls: type | None = None):
+    """The text ``text`` (a command-line value) as the value of field ``name`` of ``cls``
+    (default :class:`Config`): ``"true"``/``"false"`` (also 1/0, yes/no) for a bool, digits for
+    an integer; a :class:`ConfigError` names the field otherwise."""
+    kinds = field_types(cls)
+    if name not in kinds:
+        raise ConfigError(f"no setting {name!r}; the settings are {', '.join(kinds)}")
+    kind = kinds[name]
+    if kind is bool:
+        low = text.strip().lower()
+        if low in ("true", "1", "yes"):
+            return True
+        if low in ("false", "0", "no"):
+            return False
+        raise ConfigError(f"{name} must be true or false; got {text!r}")
+    if kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            raise ConfigError(f"{name} must be {_KIND_NAMES[kind]}; got {text!r}") from None
+    return text
 
 
 _GP_FIELDS = ("gp_max_points", "gp_inducing", "gp_restarts", "gp_fit")

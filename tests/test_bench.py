@@ -181,6 +181,10 @@ def test_bench_candidate_settings_are_checked():
         "n_particles": 4,
     }
     with pytest.raises(ConfigError, match="expected FIELD=VALUE"):
+        parse_settings(["n_particles"])
+    with pytest.raises(ConfigError, match="no setting 'particles'"):
         parse_settings(["particles=4"])
+    with pytest.raises(ConfigError, match="n_particles must be an integer; got 'four'"):
+        parse_settings(["n_particles=four"])
     with pytest.raises(ConfigError, match="gp_stop must be one of"):
         parse_settings(["gp_stop=never"])

@@ -129,6 +129,74 @@ def test_non_integer_is_refused_by_argparse(tmp_path, capsys):
     assert not results.exists()
 
 
+def test_config_options_come_from_the_fields_not_from_the_source(monkeypatch, capsys):
+    """The options are built from the dataclass fields, their types and their documentation
+    (field metadata), so the parser builds where no source is readable."""
+    import inspect
+
+    from mbmf.cli import build_parser
+    from mbmf.config import field_docs
+
+    def no_source(obj):
+        raise OSError("no source")
+
+    monkeypatch.setattr(inspect, "getsource", no_source)
+    parser = build_parser()
+    ns = parser.parse_args(["run", "--gp-stop", "budget", "--particles", "8"])
+    assert (ns.gp_stop, ns.n_particles) == ("budget", 8)
+    assert not hasattr(ns, "polish")  # not given: absent (the preset's or Config's value)
+    with pytest.raises(SystemExit):
+        parser.parse_args(["run", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    words = "When each L-BFGS-B run of the numpy dynamics fit stops"
+    assert field_docs()["gp_stop"].startswith(words) and f"--gp-stop GP_STOP {words}" in text
+
+
+def test_field_options_of_every_simple_type():
+    """A bool field is --name / --no-name; int, float and str fields parse their values, and
+    a wrong value is argparse's error naming the field."""
+    import argparse
+
+    from mbmf.cli import add_field_options
+    from mbmf.config import ConfigError, setting
+
+    @dataclasses.dataclass(frozen=True)
+    class Settings:
+        fast: bool = setting(False, "Run fast. More text.")
+        rate: float = setting(0.5, "Step size.")
+        steps: int = setting(10, "Steps.")
+        name: str = setting("a", "Name.")
+
+    parser = argparse.ArgumentParser(exit_on_error=False)
+    add_field_options(parser, Settings)
+    ns = parser.parse_args(["--fast", "--rate", "0.25", "--steps", "3", "--name", "b"])
+    assert vars(ns) == {"fast": True, "rate": 0.25, "steps": 3, "name": "b"}
+    assert vars(parser.parse_args(["--no-fast"])) == {"fast": False}
+    assert vars(parser.parse_args([])) == {}
+    assert "Run fast (default False)" in " ".join(parser.format_help().split())
+    with pytest.raises(argparse.ArgumentError, match="steps must be an integer; got '3.5'"):
+        parser.parse_args(["--steps", "3.5"])
+    with pytest.raises(argparse.ArgumentError, match="rate must be a number; got 'x'"):
+        parser.parse_args(["--rate", "x"])
+    from mbmf.config import parse_value
+
+    assert parse_value("fast", "yes", Settings) is True
+    with pytest.raises(ConfigError, match="fast must be true or false"):
+        parse_value("fast", "maybe", Settings)
+
+
+def test_config_checks_each_field_by_its_type():
+    from mbmf.config import ConfigError
+
+    assert type(Config(F=np.int64(2)).F) is int
+    with pytest.raises(ConfigError, match="F must be an integer, got True"):
+        Config(F=True)
+    with pytest.raises(ConfigError, match="n_init must be an integer, got 2.0"):
+        Config(n_init=2.0)
+    with pytest.raises(ConfigError, match="task must be a string, got 3"):
+        Config(task=3)
+
+
 def test_unreachable_scheduler(tmp_path, capsys):
     results = tmp_path / "results"
     address = f"tcp://127.0.0.1:{free_port()}"
