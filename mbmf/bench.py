@@ -43,7 +43,7 @@ import json
 import platform
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -54,7 +54,7 @@ from mbmf.config import Config, preset_settings
 from mbmf.loop import dynamics_model, run_trial
 from mbmf.model_cost import ModelCost, draw_common_noise, reference_model_cost
 from mbmf.models import GPDynamics
-from mbmf.models.gp import PREDICT_STAGES
+from mbmf.models.gp import PREDICT_STAGES, GPPredictor, floor_log_kernel, zero_tiny
 from mbmf.paths import figures_dir
 from mbmf.results import comparable
 from mbmf.task import Task, make_task, rollout
@@ -201,7 +201,7 @@ def bench_jl(
     fast = ModelCost(task, model, noise, cache=False)
     # The same J_L without zeroing tiny kernel values, timed side by side.
     plain_model = copy.copy(model)
-    plain_model.predictor = replace(model.predictor, flush_tiny=False)
+    plain_model.predictor = StagedPredictor(model.predictor, zeroing=False)
     plain = ModelCost(task, plain_model, noise, cache=False)
     t_fast, t_plain = (
         t / batch for t in _timeit_pair(lambda: fast(thetas), lambda: plain(thetas), min_time)
@@ -260,22 +260,76 @@ def _max_rel(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(a - b) / np.maximum(np.abs(b), np.finfo(float).tiny)))
 
 
+class StagedPredictor:
+    """:meth:`mbmf.models.gp.GPPredictor.predict` run stage by stage (its methods, in its
+    order), so that the benchmark can time each stage (``stages``: seconds added per stage
+    of :data:`~mbmf.models.gp.PREDICT_STAGES`) and run it without zeroing tiny kernel values
+    (``zeroing=False``: the same results, slower where particles leave the data). Every
+    other attribute is the predictor's."""
+
+    def __init__(
+        self, predictor: GPPredictor, stages: dict[str, float] | None = None, zeroing: bool = True
+    ) -> None:
+        self.predictor, self.stages, self.zeroing = predictor, stages, zeroing
+
+    def __getattr__(self, name: str):
+        if name == "predictor":  # not set yet (e.g. while unpickling)
+            raise AttributeError(name)
+        return getattr(self.predictor, name)
+
+    def predict(self, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        p, t = self.predictor, [time.perf_counter()]
+
+        def lap(stage: str) -> None:
+            now = time.perf_counter()
+            if self.stages is not None:
+                self.stages[stage] = self.stages.get(stage, 0.0) + now - t[0]
+            t[0] = now
+
+        Zaug = p.inputs(Z)
+        lap("inputs")
+        Kx = p.log_kernel(Zaug)
+        lap("log-kernel GEMM")
+        for i in range(p.n_out):
+            K = Kx[i]
+            if self.zeroing and p.may_underflow(Zaug, i):
+                floor_log_kernel(K)
+                lap("flush")
+                np.exp(K, out=K)
+                lap("exp")
+                zero_tiny(K)
+                lap("flush")
+            else:
+                np.exp(K, out=K)
+                lap("exp")
+        G = p.project(Kx)
+        lap("GEMM")
+        quad = p.quadratic_form(Kx, G)
+        lap("row sums")
+        out = p.assemble(G, quad)
+        lap("assemble")
+        return out
+
+
 def stage_times(cost: ModelCost, thetas: np.ndarray, repeats: int = 5) -> dict:
     """Where ``J_L``'s time goes: the stages of
-    :meth:`mbmf.models.gp.GPPredictor.predict` timed inside ``cost(thetas)``, in ms per
-    policy, from the fastest of ``repeats`` calls; the rest (features, policy, sampling,
-    running cost, normalisation) is ``"outside the GPs"``."""
-    cost(thetas)  # warm-up
+    :meth:`mbmf.models.gp.GPPredictor.predict` timed inside ``cost(thetas)``
+    (:class:`StagedPredictor`), in ms per policy, from the fastest of ``repeats`` calls; the
+    rest (features, policy, sampling, running cost, normalisation) is ``"outside the GPs"``.
+    The staged run must give the predictor's own results bit for bit (checked)."""
+    values = cost(thetas)  # warm-up
+    model = cost.model
+    staged = copy.copy(cost)
+    staged.model = copy.copy(model)
     best = None
     for _ in range(repeats):
         stages: dict[str, float] = {}
-        cost.model.stage_times = stages
+        staged.model.predictor = StagedPredictor(model.predictor, stages)
         t0 = time.perf_counter()
-        try:
-            cost(thetas)
-        finally:
-            cost.model.stage_times = None
+        out = staged(thetas)
         total = time.perf_counter() - t0
+        if not np.array_equal(out, values):
+            raise AssertionError("the staged predictor differs from GPPredictor.predict")
         if best is None or total < best[0]:
             best = (total, stages)
     total, stages = best
@@ -383,7 +437,7 @@ class _UnzeroedGPDynamics(GPDynamics):
 
     def fit(self, data: Transitions, rng: np.random.Generator):
         info = super().fit(data, rng)
-        self.predictor = replace(self.predictor, flush_tiny=False)
+        self.predictor = StagedPredictor(self.predictor, zeroing=False)
         return info
 
 

@@ -1,4 +1,4 @@
-"""Batched DIRECT (DIviding RECTangles) global optimisation.
+"""Batched DIRECT-L (locally biased DIviding RECTangles) global optimisation.
 
 The paper runs every policy search with DIRECT (Jones, Perttunen & Stuckman, 1993) in
 Gablonsky's locally biased form DIRECT-L (Gablonsky & Kelley, 2001).  The objectives it is used
@@ -9,7 +9,7 @@ to: all points sampled in one iteration (two per longest side of every potential
 hyper-rectangle) are chosen before any of them is evaluated.  :func:`minimize` therefore evaluates
 each iteration with a single call ``func(X)``, ``X`` of shape ``(B, d)``.
 
-The algorithm follows Gablonsky's DIRECT 2.0.4 code (``DIRChoose``, ``DIRDoubleInsert``,
+The algorithm follows Gablonsky's DIRECT 2.0.4 code in its DIRECT-L mode (``DIRChoose``,
 ``DIRDivide``, ``DIRInsertList`` as found in scipy's ``_direct`` C sources) step by step; it
 samples exactly the points of a literal, unbatched transliteration of that code.  scipy 1.17's
 compiled ``direct`` agrees with it for the first iterations and on several problems for whole
@@ -19,14 +19,13 @@ remain comparable; see ``tests/test_direct.py``).  The steps:
 
 * The box is mapped to the unit hypercube; a hyper-rectangle is stored as its centre and the
   number of trisections ``L[i]`` of each coordinate (side lengths ``3**-L[i]``).
-* *Size classes*.  DIRECT-L (``locally_biased=True``): the infinity norm, i.e. the longest side
-  ``3**-min(L)``; only the best rectangle of each class is a candidate.  Original DIRECT
-  (``locally_biased=False``): the half-diagonal ``0.5 * ||3**-L||_2``; the best rectangle of a
-  class and every rectangle of that class whose value is within ``1e-13`` of it are divided.
+* *Size classes* (DIRECT-L only; the original DIRECT's half-diagonal classes are not
+  implemented): the infinity norm, i.e. the longest side ``3**-min(L)``; only the best rectangle
+  of each class is a candidate.
 * *Potentially optimal* rectangles (Jones et al. 1993, Def. 4.1): rectangle ``j`` of size ``d_j``
   and centre value ``f_j`` is selected when some rate-of-change ``K > 0`` puts it on the lower
   right convex hull of the ``(d, f)`` cloud, ``f_j - K d_j <= f_i - K d_i`` for every other
-  candidate ``i``, and promises a non-trivial improvement,
+  candidate ``i``, and promises a non-trivial improvement over the best value so far ``f_min``,
   ``f_j - K d_j <= f_min - eps |f_min|``.  As in Gablonsky's ``DIRChoose`` the candidates are
   tested from the smallest class to the largest and a rejected smaller candidate no longer
   constrains the larger ones.
@@ -36,8 +35,7 @@ remain comparable; see ``tests/test_direct.py``).  The steps:
   the best new points end up in the largest new rectangles.
 * Stopping rules and their order are scipy's: after each iteration ``vol_tol`` (volume
   ``3**-sum(L)`` of the rectangle holding the best point), ``len_tol`` (its size measure, see
-  :func:`minimize`), ``f_min``/``f_min_rtol``, then ``maxfun``; ``maxiter`` bounds the number of
-  iterations.
+  :func:`minimize`), then ``maxfun``; ``maxiter`` bounds the number of iterations.
 
 References
 ----------
@@ -60,29 +58,24 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["DirectResult", "minimize", "minimize_scipy"]
+__all__ = ["DirectResult", "minimize"]
 
 #: Deepest trisection count of a coordinate.  The next division would sample at a distance
 #: ``3**-(_MAX_DEPTH + 1) ~ 1.6e-15`` from the centre, about the float64 spacing in [0, 1].
 _MAX_DEPTH = 30
 
-#: Absolute tolerance of Gablonsky's ``DIRDoubleInsert`` (original DIRECT only).
-_TIE_TOL = 1e-13
-
 STATUS_MAXFUN = 1
 STATUS_MAXITER = 2
-STATUS_F_MIN = 3
 STATUS_VOL_TOL = 4
 STATUS_LEN_TOL = 5
 STATUS_MAX_DEPTH = -6
-STATUS_CALLBACK = -102
 
 ObjectiveFn = Callable[[NDArray[np.float64]], Any]
 
 
 @dataclass(frozen=True, eq=False)
 class DirectResult:
-    """Result of :func:`minimize` / :func:`minimize_scipy` (``d`` = dimension of the box)."""
+    """Result of :func:`minimize` (``d`` = dimension of the box)."""
 
     x: NDArray[np.float64]
     """``(d,)`` best point found (in the original box)."""
@@ -94,16 +87,16 @@ class DirectResult:
     """Number of iterations, the initial sampling of the centre and its ``2d`` neighbours being
     iteration 1 (Gablonsky's ``t``)."""
     n_batches: int
-    """Number of evaluation rounds: calls of ``func`` with ``batch=True`` (one per iteration for
-    :func:`minimize`, one per point for :func:`minimize_scipy`)."""
+    """Number of evaluation rounds: calls of ``func`` with ``batch=True`` (one per iteration)."""
     message: str
     """Why the optimisation stopped (scipy's wording)."""
     success: bool
-    """True when stopped by ``f_min``, ``vol_tol`` or ``len_tol`` (scipy's convention: running
-    out of ``maxfun``/``maxiter`` is not a success)."""
+    """True when stopped by ``vol_tol`` or ``len_tol`` (scipy's convention: running out of
+    ``maxfun``/``maxiter`` is not a success)."""
     status: int
-    """scipy's return code: 1 maxfun, 2 maxiter, 3 f_min, 4 vol_tol, 5 len_tol, -6 maximum depth,
-    -102 stopped by the callback."""
+    """scipy's return code: 1 maxfun, 2 maxiter, 4 vol_tol, 5 len_tol, -6 maximum depth
+    (:func:`minimize` never returns scipy's 3, ``f_min`` reached, or -102, stopped by the
+    callback)."""
     X: NDArray[np.float64]
     """``(nfev, d)`` all evaluated points, in evaluation order."""
     y: NDArray[np.float64]
@@ -124,11 +117,7 @@ def _check_inputs(
     eps: float,
     vol_tol: float,
     len_tol: float,
-    f_min: float,
-    f_min_rtol: float,
-    locally_biased: Any,
     batch: Any,
-    callback: Any,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     if not callable(func):
         raise ValueError("func must be callable")
@@ -161,17 +150,11 @@ def _check_inputs(
             raise ValueError(f"{name} must be >= 1, got {value}")
     if not (math.isfinite(eps) and eps >= 0):
         raise ValueError(f"eps must be a finite number >= 0, got {eps!r}")
-    for name, value in (("vol_tol", vol_tol), ("len_tol", len_tol), ("f_min_rtol", f_min_rtol)):
+    for name, value in (("vol_tol", vol_tol), ("len_tol", len_tol)):
         if not (0.0 <= value <= 1.0):
             raise ValueError(f"{name} must be between 0 and 1, got {value!r}")
-    if math.isnan(f_min):
-        raise ValueError("f_min must not be NaN")
-    if not isinstance(locally_biased, bool | np.bool_):
-        raise ValueError("locally_biased must be True or False")
     if not isinstance(batch, bool | np.bool_):
         raise ValueError("batch must be True or False")
-    if callback is not None and not callable(callback):
-        raise ValueError("callback must be callable or None")
     return lo, hi
 
 
@@ -198,13 +181,13 @@ def _call(func: ObjectiveFn, X: NDArray[np.float64], batch: bool) -> NDArray[np.
 
 
 class _Direct:
-    """State of one DIRECT run; every point ever sampled is the centre of one rectangle.
+    """State of one DIRECT-L run; every point ever sampled is the centre of one rectangle.
 
     Arrays (``cap`` rows, the first ``n`` in use, row = evaluation order): ``C`` centres in the
     unit cube ``(cap, d)``; ``L`` trisection counts ``(cap, d)``; ``F`` working values
     ``(cap,)`` (non-finite values replaced); ``Y`` raw values; ``X`` points in the box;
-    ``ok`` finite-value flags; ``kmin`` ``min(L)``; ``lev`` size-class index (``min(L)`` for
-    DIRECT-L, ``sum(L)`` for DIRECT); ``stamp`` insertion order into the class lists (ties).
+    ``ok`` finite-value flags; ``kmin`` ``min(L)``, the size-class index (longest side
+    ``3**-kmin``); ``stamp`` insertion order into the class lists (ties).
     """
 
     def __init__(
@@ -213,7 +196,6 @@ class _Direct:
         lower: NDArray[np.float64],
         upper: NDArray[np.float64],
         *,
-        locally_biased: bool,
         eps: float,
         batch: bool,
         capacity: int,
@@ -223,7 +205,6 @@ class _Direct:
         self.upper = upper
         self.batch = batch
         self.eps = eps
-        self.locally_biased = locally_biased
         d = lower.size
         self.d = d
         # Gablonsky's mapping x = (c + l / (u - l)) * (u - l)  (DIRpreprc / DIRinfcn).
@@ -237,13 +218,7 @@ class _Direct:
         for i in range(1, nlev):
             thirds[i] = 1.0 / help2
             help2 *= 3.0
-        self.thirds = thirds
-        if locally_biased:
-            self.sizes = thirds  # longest side 3**-k of size class k
-        else:  # half diagonal of size class k*d + p (p sides of 3**-(k+1), d - p of 3**-k)
-            w = np.array([math.sqrt(d - j + j / 9.0) * 0.5 for j in range(d)])
-            help3 = 3.0 ** np.arange(nlev // d + 1)
-            self.sizes = (w[None, :] / help3[:, None]).reshape(-1)[:nlev]
+        self.thirds = thirds  # also the longest side 3**-k of size class k
         cap = max(int(capacity), 2 * d + 2)
         self.C = np.empty((cap, d))
         self.X = np.empty((cap, d))
@@ -252,7 +227,6 @@ class _Direct:
         self.Y = np.empty(cap)
         self.ok = np.zeros(cap, dtype=bool)
         self.kmin = np.zeros(cap, dtype=np.int16)
-        self.lev = np.zeros(cap, dtype=np.int64)
         self.stamp = np.zeros(cap, dtype=np.int64)
         self.n = 0
         self.next_stamp = 0
@@ -270,16 +244,11 @@ class _Direct:
         if need <= cap:
             return
         new = max(need, 2 * cap)
-        for name in ("C", "X", "L", "F", "Y", "ok", "kmin", "lev", "stamp"):
+        for name in ("C", "X", "L", "F", "Y", "ok", "kmin", "stamp"):
             old = getattr(self, name)
             arr = np.zeros((new,) + old.shape[1:], dtype=old.dtype)
             arr[: self.n] = old[: self.n]
             setattr(self, name, arr)
-
-    def _level(self, L: NDArray[np.int16]) -> tuple[NDArray[np.int16], NDArray[np.int64]]:
-        kmin = L.min(axis=1)
-        lev = kmin.astype(np.int64) if self.locally_biased else L.sum(axis=1, dtype=np.int64)
-        return kmin, lev
 
     def _evaluate(self, C: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
         """Evaluate the unit-cube points ``C`` ``(B, d)`` in one round.
@@ -309,41 +278,18 @@ class _Direct:
     def _select(self) -> NDArray[np.intp]:
         """Indices of the potentially optimal rectangles, largest size class first."""
         n = self.n
-        lev = self.lev[:n]
-        F = self.F[:n]
-        order = np.lexsort((self.stamp[:n], F, lev))
-        ls = lev[order]
-        first = np.flatnonzero(np.concatenate(([True], ls[1:] != ls[:-1])))
-        ends = np.append(first[1:], n)
+        kmin = self.kmin[:n]
+        order = np.lexsort((self.stamp[:n], self.F[:n], kmin))
+        ks = kmin[order]
+        first = np.flatnonzero(np.concatenate(([True], ks[1:] != ks[:-1])))
         heads = order[first]
-        keep = self.kmin[heads] < _MAX_DEPTH
-        if not keep.all():
-            heads, first, ends = heads[keep], first[keep], ends[keep]
+        heads = heads[self.kmin[heads] < _MAX_DEPTH]
         if heads.size == 0:
             return heads
         if not math.isfinite(self.minf):
             # No finite value yet: divide only the largest rectangle (Gablonsky's DIRChoose).
             return heads[:1]
-        sel = self._hull(heads)
-        chosen = heads[sel]
-        if self.locally_biased or chosen.size == 0:
-            return chosen
-        # Original DIRECT: also every rectangle of a chosen class within 1e-13 of its best value
-        # (Gablonsky's DIRDoubleInsert), appended after the class heads.
-        Fs = F[order]
-        extra = []
-        for s in sel:
-            a, b = int(first[s]), int(ends[s])
-            if b - a > 1:
-                cnt = int(np.count_nonzero(Fs[a + 1 : b] - Fs[a] <= _TIE_TOL))
-                if cnt:
-                    extra.append(order[a + 1 : a + 1 + cnt])
-        if extra:
-            chosen = np.concatenate([chosen, *extra])
-        return chosen
-
-    def _sizes_of(self, rects: NDArray[np.intp]) -> NDArray[np.float64]:
-        return self.sizes[self.lev[rects]]
+        return heads[self._hull(heads)]
 
     def _hull(self, heads: NDArray[np.intp]) -> list[int]:
         """Gablonsky's ``DIRChoose`` on the class heads (sorted by decreasing size).
@@ -354,7 +300,7 @@ class _Direct:
         if m == 1:
             return [0]
         f = self.F[heads]
-        dd = self._sizes_of(heads)
+        dd = self.thirds[self.kmin[heads]]
         comp = self.ok[heads]  # non-finite centres do not constrain the others
         thresh = min(self.minf - self.eps * abs(self.minf), self.minf)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -458,10 +404,10 @@ class _Direct:
         fin = np.isfinite(y)
         self.ok[a:b] = fin
         self.L[a:b] = Lchild
-        self.kmin[a:b], self.lev[a:b] = self._level(Lchild)
+        self.kmin[a:b] = Lchild.min(axis=1)
         self.stamp[a:b] = child_stamp
         self.L[R] = Lpar
-        self.kmin[R], self.lev[R] = self._level(Lpar)
+        self.kmin[R] = Lpar.min(axis=1)
         self.stamp[R] = par_stamp
         self.n = b
         if not fin.all():
@@ -486,12 +432,10 @@ class _Direct:
         return float(self.thirds[s]) if s < self.thirds.size else 0.0
 
     def min_size(self) -> float:
-        return float(self.sizes[self.lev[self.minpos]])
+        return float(self.thirds[self.kmin[self.minpos]])
 
 
 _SUCCESS = {
-    STATUS_F_MIN: "The best function value found is within a relative error={} of the (known) "
-    "global optimum f_min",
     STATUS_VOL_TOL: "The volume of the hyperrectangle containing the lowest function value found "
     "is below vol_tol={}",
     STATUS_LEN_TOL: "The side length measure of the hyperrectangle containing the lowest function "
@@ -507,20 +451,15 @@ def minimize(
     maxfun: int = 1000,
     maxiter: int | None = None,
     eps: float = 1e-4,
-    locally_biased: bool = True,
     vol_tol: float = 1e-16,
     len_tol: float = 1e-6,
-    f_min: float = -math.inf,
-    f_min_rtol: float = 1e-4,
     batch: bool = True,
-    callback: Callable[[NDArray[np.float64]], Any] | None = None,
-    strict_maxfun: bool = False,
 ) -> DirectResult:
-    """Minimise ``func`` over the box ``[lower, upper]`` with batched DIRECT / DIRECT-L.
+    """Minimise ``func`` over the box ``[lower, upper]`` with batched DIRECT-L.
 
-    DIRECT of Jones, Perttunen & Stuckman (1993); with ``locally_biased=True`` Gablonsky &
-    Kelley's (2001) DIRECT-L.  See the module docstring for the algorithm.  Every iteration's
-    new points are evaluated in one call.
+    Gablonsky & Kelley's (2001) locally biased DIRECT-L form of the DIRECT of Jones, Perttunen &
+    Stuckman (1993).  See the module docstring for the algorithm.  Every iteration's new points
+    are evaluated in one call.
 
     Parameters
     ----------
@@ -534,37 +473,22 @@ def minimize(
         Evaluation budget.  As in scipy (Gablonsky's code) it is checked after every iteration,
         and the run stops once ``nfev >= maxfun``; the last iteration can therefore overshoot by
         up to one iteration's batch, and the initialisation (``2d + 1`` points) plus one further
-        iteration are always performed.  With ``strict_maxfun=True`` the last iteration divides
-        only as many of its potentially optimal rectangles (largest first) as fit into the
-        remaining budget, so ``nfev <= max(maxfun, 2d + 1)``.
+        iteration are always performed.
     maxiter
         Maximum number of iterations ``nit``, the initial sampling being iteration 1; ``None``
         means no limit.  (scipy 1.17's ``direct(maxiter=m)`` performs one iteration less and
-        reports ``nit=m``; :func:`minimize_scipy` compensates.)
+        reports ``nit=m``; the tests' scipy wrapper compensates.)
     eps
         Jones's epsilon: minimal relative improvement ``f_j - K d_j <= f_min - eps |f_min|``.
-    locally_biased
-        DIRECT-L (infinity-norm size classes, one rectangle per class) or original DIRECT
-        (half-diagonal size classes, ties within ``1e-13`` all divided).
     vol_tol
         Stop when the volume (relative to the box) of the rectangle containing the best point is
         ``<= vol_tol``.
     len_tol
         Stop when the size measure of that rectangle is ``<= len_tol``: its longest side in the
-        unit cube, ``3**-min(L)``, for ``locally_biased=True``; its half-diagonal for ``False``.
-        (These are the quantities scipy 1.17 compares; its documentation calls the first "half
-        of the maximal side length".)
-    f_min, f_min_rtol
-        Known global minimum: stop when ``(fun - f_min) / max(|f_min|, [f_min == 0]) <=
-        f_min_rtol``.
+        unit cube, ``3**-min(L)``.  (This is the quantity scipy 1.17 compares with
+        ``locally_biased=True``; its documentation calls it "half of the maximal side length".)
     batch
         See ``func``.  Both modes give identical results.
-    callback
-        Called as ``callback(x_best)`` (``(d,)``) after every iteration that did not stop the
-        run, like scipy (which passes the last evaluated point instead).  Returning ``True``
-        stops the run (``status=-102``).
-    strict_maxfun
-        See ``maxfun``.
 
     Returns
     -------
@@ -582,21 +506,7 @@ def minimize(
     of a nearby finite point) and his automatic budget extension are not implemented.  scipy's
     wrapper does not flag non-finite values at all.  ``y`` keeps the raw values.
     """
-    lo, hi = _check_inputs(
-        func,
-        lower,
-        upper,
-        maxfun,
-        maxiter,
-        eps,
-        vol_tol,
-        len_tol,
-        f_min,
-        f_min_rtol,
-        locally_biased,
-        batch,
-        callback,
-    )
+    lo, hi = _check_inputs(func, lower, upper, maxfun, maxiter, eps, vol_tol, len_tol, batch)
     maxfun = int(maxfun)
     maxiter = None if maxiter is None else int(maxiter)
     d = lo.size
@@ -604,7 +514,6 @@ def minimize(
         func,
         lo,
         hi,
-        locally_biased=bool(locally_biased),
         eps=float(eps),
         batch=bool(batch),
         capacity=maxfun + 4 * d + 2,
@@ -613,21 +522,11 @@ def minimize(
     nit = 1
     status = 0
     message = ""
-    divfactor = 1.0 if f_min == 0.0 else abs(f_min)
-    if strict_maxfun and state.nfev >= maxfun:
-        status = STATUS_MAXFUN
     while status == 0:
         if maxiter is not None and nit >= maxiter:
             status = STATUS_MAXITER
             break
         R = state._select()
-        if strict_maxfun and R.size:
-            cost = 2 * np.count_nonzero(state.L[R] == state.kmin[R][:, None], axis=1)
-            fits = int(np.searchsorted(np.cumsum(cost), maxfun - state.nfev, side="right"))
-            R = R[:fits]
-            if R.size == 0:
-                status = STATUS_MAXFUN
-                break
         if R.size == 0:
             status = STATUS_MAX_DEPTH
             break
@@ -637,27 +536,17 @@ def minimize(
             status = STATUS_VOL_TOL
         elif state.min_size() <= len_tol:
             status = STATUS_LEN_TOL
-        elif f_min > -math.inf and (state.minf - f_min) / divfactor <= f_min_rtol:
-            status = STATUS_F_MIN
         elif state.nfev >= maxfun:
             status = STATUS_MAXFUN
-        elif callback is not None and callback(state.X[state.minpos].copy()) is True:
-            status = STATUS_CALLBACK
 
     if status == STATUS_MAXFUN:
-        message = (
-            f"Number of function evaluations reached maxfun={maxfun} (strict_maxfun)"
-            if strict_maxfun
-            else f"Number of function evaluations done is larger than maxfun={maxfun}"  # scipy's
-        )
+        message = f"Number of function evaluations done is larger than maxfun={maxfun}"  # scipy's
     elif status == STATUS_MAXITER:
         message = f"Number of iterations is larger than maxiter={maxiter}"
     elif status == STATUS_MAX_DEPTH:
         message = "Maximum number of levels has been reached."
-    elif status == STATUS_CALLBACK:
-        message = "Stopped by the callback."
     else:
-        tol = {STATUS_F_MIN: f_min_rtol, STATUS_VOL_TOL: vol_tol, STATUS_LEN_TOL: len_tol}
+        tol = {STATUS_VOL_TOL: vol_tol, STATUS_LEN_TOL: len_tol}
         message = _SUCCESS[status].format(tol[status])
     found = math.isfinite(state.minf)
     if not found:
@@ -675,113 +564,7 @@ def minimize(
         nit=nit,
         n_batches=state.n_batches,
         message=message,
-        success=bool(found and status >= STATUS_F_MIN),
-        status=status,
-        X=X,
-        y=y,
-    )
-
-
-def minimize_scipy(
-    func: ObjectiveFn,
-    lower: ArrayLike,
-    upper: ArrayLike,
-    *,
-    maxfun: int = 1000,
-    maxiter: int | None = None,
-    eps: float = 1e-4,
-    locally_biased: bool = True,
-    vol_tol: float = 1e-16,
-    len_tol: float = 1e-6,
-    f_min: float = -math.inf,
-    f_min_rtol: float = 1e-4,
-    batch: bool = True,
-    callback: Callable[[NDArray[np.float64]], Any] | None = None,
-    strict_maxfun: bool = False,
-) -> DirectResult:
-    """:func:`minimize`'s interface on top of :func:`scipy.optimize.direct` (one point per call).
-
-    ``func`` is called with ``(1, d)`` arrays (``batch=True``) or ``(d,)`` arrays
-    (``batch=False``).  ``maxiter`` has :func:`minimize`'s meaning (scipy is called with
-    ``maxiter + 1``, and ``nit`` is reported accordingly; ``None`` means no limit).  The
-    callback receives the best point so far and its return value is ignored.  Non-finite values
-    are passed to scipy unchanged (scipy does not treat them specially); ``y`` keeps them.
-    ``strict_maxfun=True`` is not supported.  ``n_batches == nfev``.
-    """
-    from scipy.optimize import direct
-
-    lo, hi = _check_inputs(
-        func,
-        lower,
-        upper,
-        maxfun,
-        maxiter,
-        eps,
-        vol_tol,
-        len_tol,
-        f_min,
-        f_min_rtol,
-        locally_biased,
-        batch,
-        callback,
-    )
-    if strict_maxfun:
-        raise ValueError("strict_maxfun=True is not supported by the scipy backend")
-    maxfun = int(maxfun)
-    d = lo.size
-    xs: list[NDArray[np.float64]] = []
-    ys: list[float] = []
-    best = [math.inf, -1]
-
-    def f1(x: NDArray[np.float64]) -> float:
-        x = np.array(x, dtype=np.float64)
-        v = float(_call(func, x[None, :], bool(batch))[0])
-        if v < best[0]:
-            best[0], best[1] = v, len(ys)
-        xs.append(x)
-        ys.append(v)
-        return v
-
-    cb = None
-    if callback is not None:
-
-        def cb(_x: Any) -> None:
-            callback(xs[best[1]].copy() if best[1] >= 0 else np.array(_x, dtype=np.float64))
-
-    # scipy runs maxiter - 2 division iterations for maxiter >= 2 (see minimize's docstring).
-    sp_maxiter = maxfun + 2 if maxiter is None else int(maxiter) + 1
-    res = direct(
-        f1,
-        list(zip(lo.tolist(), hi.tolist(), strict=True)),
-        eps=float(eps),
-        maxfun=maxfun,
-        maxiter=sp_maxiter,
-        locally_biased=bool(locally_biased),
-        f_min=float(f_min),
-        f_min_rtol=float(f_min_rtol),
-        vol_tol=float(vol_tol),
-        len_tol=float(len_tol),
-        callback=cb,
-    )
-    status = int(res.status)
-    nit = int(res.nit)
-    message = str(res.message)
-    if status == STATUS_MAXITER:
-        nit = sp_maxiter - 1
-        message = f"Number of iterations is larger than maxiter={maxiter}"
-    X = np.array(xs, dtype=np.float64).reshape(-1, d)
-    y = np.array(ys, dtype=np.float64)
-    x = np.array(res.x, dtype=np.float64)
-    for arr in (X, y, x):
-        arr.setflags(write=False)
-    return DirectResult(
-        x=x,
-        fun=float(res.fun),
-        nfev=int(res.nfev),
-        nit=nit,
-        n_batches=len(ys),
-        message=message,
-        success=bool(res.success),
+        success=bool(found and status >= STATUS_VOL_TOL),
         status=status,
         X=X,
         y=y,

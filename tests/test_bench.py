@@ -114,15 +114,14 @@ def test_bench_iterations_without_zeroing_gives_the_same_trial(monkeypatch):
 
     # Count the predictions in which the zeroing had rows to act on.
     flushed = []
-    predict = GPPredictor.predict
+    may_underflow = GPPredictor.may_underflow
 
-    def counting(self, Z, stages=None):
-        stages = {} if stages is None else stages
-        out = predict(self, Z, stages)
-        flushed.append(self.flush_tiny and "flush" in stages)
+    def counting(self, Zaug, i):
+        out = may_underflow(self, Zaug, i)
+        flushed.append(out)
         return out
 
-    monkeypatch.setattr(GPPredictor, "predict", counting)
+    monkeypatch.setattr(GPPredictor, "may_underflow", counting)
     t = bench_iterations("point-mass", 1, preset="fast", unzeroed=True)
     assert any(flushed)
     assert list(t) == ["mbmf", "mbmf, no zeroing", "mb"]

@@ -1,6 +1,7 @@
-"""Tests of the batched DIRECT (:mod:`mbmf.direct`) against :func:`scipy.optimize.direct`.
+"""Tests of the batched DIRECT-L (:mod:`mbmf.direct`) against :func:`scipy.optimize.direct`.
 
-Comparison with scipy (same ``maxfun``, same tolerances, both ``locally_biased`` variants):
+Comparison with scipy's locally biased mode (through ``tests/direct_scipy.py``; same ``maxfun``,
+same tolerances):
 
 * both best values are within ``1e-3 * max(1, |f*|)`` of the known global minimum ``f*`` and of
   each other (10-D Rosenbrock, which DIRECT cannot solve with 2000 evaluations: ours is within
@@ -17,8 +18,9 @@ import dataclasses
 
 import numpy as np
 import pytest
+from direct_scipy import minimize_scipy
 
-from mbmf.direct import DirectResult, minimize, minimize_scipy
+from mbmf.direct import DirectResult, minimize
 
 # --------------------------------------------------------------------------------------------
 # Standard test functions, vectorised: (B, d) -> (B,)
@@ -113,12 +115,11 @@ def _check_nfev_ratio(ours: DirectResult, ref: DirectResult) -> None:
         assert 0.3 <= ratio <= 1.1, (ours.nfev, ref.nfev, ours.status, ref.status)
 
 
-@pytest.mark.parametrize("locally_biased", [True, False], ids=["DIRECT-L", "DIRECT"])
 @pytest.mark.parametrize("case", LOW_DIM, ids=[c[0] for c in LOW_DIM])
-def test_matches_scipy_on_standard_functions(case, locally_biased):
+def test_matches_scipy_on_standard_functions(case):
     _, f, lo, hi, fstar, maxfun = case
-    ours = minimize(f, lo, hi, maxfun=maxfun, locally_biased=locally_biased)
-    ref = minimize_scipy(f, lo, hi, maxfun=maxfun, locally_biased=locally_biased)
+    ours = minimize(f, lo, hi, maxfun=maxfun)
+    ref = minimize_scipy(f, lo, hi, maxfun=maxfun, locally_biased=True)
     tol = 1e-3 * max(1.0, abs(fstar))
     assert abs(ours.fun - fstar) <= tol
     assert abs(ref.fun - fstar) <= tol
@@ -136,16 +137,14 @@ def test_matches_scipy_on_10d_shifted_sphere():
     _check_nfev_ratio(ours, ref)
 
 
-@pytest.mark.parametrize("locally_biased", [True, False], ids=["DIRECT-L", "DIRECT"])
-def test_matches_scipy_on_10d_rosenbrock(locally_biased):
-    kw = dict(maxfun=2000, vol_tol=0.0, locally_biased=locally_biased)
+def test_matches_scipy_on_10d_rosenbrock():
+    kw = dict(maxfun=2000, vol_tol=0.0)
     ours = minimize(rosenbrock, [-2] * 10, [2.5] * 10, **kw)
     ref = minimize_scipy(rosenbrock, [-2] * 10, [2.5] * 10, **kw)
     start = float(rosenbrock(np.full((1, 10), 0.25))[0])  # value at the centre
     assert ours.fun < start / 4
     assert ours.fun <= ref.fun * 1.01
-    if locally_biased:
-        assert ours.fun == pytest.approx(ref.fun, rel=1e-2)
+    assert ours.fun == pytest.approx(ref.fun, rel=1e-2)
     _check_nfev_ratio(ours, ref)
 
 
@@ -168,11 +167,10 @@ class Recorder:
         return float(self.f(X[None, :])[0])
 
 
-@pytest.mark.parametrize("locally_biased", [True, False])
 @pytest.mark.parametrize("case", [LOW_DIM[0], LOW_DIM[3], LOW_DIM[5]], ids=lambda c: c[0])
-def test_batched_and_pointwise_paths_are_identical(case, locally_biased):
+def test_batched_and_pointwise_paths_are_identical(case):
     _, f, lo, hi, _, _ = case
-    kw = dict(maxfun=500, locally_biased=locally_biased)
+    kw = dict(maxfun=500)
     a = minimize(Recorder(f, batch=True), lo, hi, batch=True, **kw)
     rec = Recorder(f, batch=False)
     b = minimize(rec, lo, hi, batch=False, **kw)
@@ -187,16 +185,12 @@ def test_batched_and_pointwise_paths_are_identical(case, locally_biased):
 def test_one_call_per_iteration():
     d = 6
     rec = Recorder(hartmann6)
-    seen: list[int] = []
-    res = minimize(rec, [0] * d, [1] * d, maxfun=800, callback=lambda x: seen.append(rec.calls))
+    res = minimize(rec, [0] * d, [1] * d, maxfun=800)
     assert rec.calls == res.n_batches == res.nit
     assert sum(rec.sizes) == res.nfev == res.X.shape[0] == res.y.shape[0]
     assert rec.sizes[0] == 2 * d + 1  # centre + 2 points per coordinate
     assert all(s % 2 == 0 for s in rec.sizes[1:])
     assert max(rec.sizes[1:]) > 2  # several rectangles / sides per call
-    # the callback runs after every division iteration but the one that stops the run, and
-    # exactly one call happens between two callbacks
-    assert seen == list(range(2, res.nit))
     # values are the function's at the recorded points, in order
     np.testing.assert_array_equal(res.y, hartmann6(res.X))
 
@@ -232,12 +226,6 @@ def test_maxfun_respected(maxfun):
     assert res.nfev >= maxfun
     # overshoot by at most the last iteration's batch (scipy's rule: stop once nfev >= maxfun)
     assert res.nfev - rec.sizes[-1] < max(maxfun, 2 * d + 2)
-    strict = minimize(
-        shekel5, [0] * d, [10] * d, maxfun=maxfun, vol_tol=0, len_tol=0, strict_maxfun=True
-    )
-    assert strict.nfev <= max(maxfun, 2 * d + 1)
-    if maxfun >= 100:
-        assert strict.nfev >= maxfun - 2 * d  # the budget is used up to less than one rectangle
 
 
 @pytest.mark.parametrize("maxiter", [1, 2, 3, 5, 8])
@@ -261,22 +249,17 @@ def test_points_inside_bounds():
     def f(X):
         return np.sum(((X - target) / (hi - lo)) ** 2, axis=1)
 
-    for lb in (True, False):
-        res = minimize(f, lo, hi, maxfun=600, locally_biased=lb)
-        assert np.all(res.X > lo) and np.all(res.X < hi)
-        assert np.all(res.x >= lo) and np.all(res.x <= hi)
-        assert res.fun < 1e-3
+    res = minimize(f, lo, hi, maxfun=600)
+    assert np.all(res.X > lo) and np.all(res.X < hi)
+    assert np.all(res.x >= lo) and np.all(res.x <= hi)
+    assert res.fun < 1e-3
 
 
 def test_stopping_rules():
-    r = minimize(branin, [-5, 0], [10, 15], maxfun=10_000, f_min=0.397887357729738)
-    assert r.status == 3 and r.success and r.fun - 0.397887357729738 <= 1e-4 * 0.3979
     r = minimize(branin, [-5, 0], [10, 15], maxfun=10_000, len_tol=1e-3)
     assert r.status == 5 and r.success
     r = minimize(hartmann6, [0] * 6, [1] * 6, maxfun=10_000)
     assert r.status == 4 and r.success
-    stop = minimize(branin, [-5, 0], [10, 15], callback=lambda x: True)
-    assert stop.status == -102 and stop.nit == 2
 
 
 def test_result_is_frozen():
@@ -301,12 +284,11 @@ def test_non_finite_values_are_handled():
         y[X[:, 1] < -0.8] = -np.inf
         return y
 
-    for lb in (True, False):
-        r = minimize(f, [-1, -1], [1, 1], maxfun=500, locally_biased=lb)
-        assert np.isfinite(r.fun) and r.fun < 1e-6
-        np.testing.assert_allclose(r.x, [0.3, 0.3], atol=1e-3)
-        assert np.isnan(r.y).any() and np.isposinf(r.y).any() and np.isneginf(r.y).any()
-        assert r.fun == np.min(r.y[np.isfinite(r.y)])
+    r = minimize(f, [-1, -1], [1, 1], maxfun=500)
+    assert np.isfinite(r.fun) and r.fun < 1e-6
+    np.testing.assert_allclose(r.x, [0.3, 0.3], atol=1e-3)
+    assert np.isnan(r.y).any() and np.isposinf(r.y).any() and np.isneginf(r.y).any()
+    assert r.fun == np.min(r.y[np.isfinite(r.y)])
 
 
 def test_no_finite_value_at_all():
@@ -332,7 +314,8 @@ def test_no_finite_value_at_all():
         ([0, 0], [1, 1], {"maxiter": 0}, "maxiter must be >= 1"),
         ([0, 0], [1, 1], {"eps": -1.0}, "eps"),
         ([0, 0], [1, 1], {"len_tol": 2.0}, "len_tol"),
-        ([0, 0], [1, 1], {"f_min": np.nan}, "f_min"),
+        ([0, 0], [1, 1], {"vol_tol": -1.0}, "vol_tol"),
+        ([0, 0], [1, 1], {"batch": 1}, "batch"),
     ],
 )
 def test_bad_input_raises(backend, lower, upper, kwargs, match):
@@ -343,5 +326,3 @@ def test_bad_input_raises(backend, lower, upper, kwargs, match):
 def test_wrong_output_shape_raises():
     with pytest.raises(ValueError, match="shape"):
         minimize(lambda X: np.zeros((X.shape[0], 2)), [0, 0], [1, 1])
-    with pytest.raises(ValueError, match="strict_maxfun"):
-        minimize_scipy(branin, [0, 0], [1, 1], strict_maxfun=True)

@@ -190,7 +190,6 @@ def test_tiny_kernel_values_are_zeroed_without_changing_predictions(fitted):
     """Far from the data the kernel underflows towards subnormals, which slow the GEMM;
     zeroing values below TINY_KERNEL leaves every prediction bit-identical, and the cheap
     row test of GPPredictor.predict finds every row that holds such a value."""
-    from dataclasses import replace
 
     from mbmf.models.gp import PREDICT_STAGES, TINY_KERNEL
 
@@ -207,9 +206,14 @@ def test_tiny_kernel_values_are_zeroed_without_changing_predictions(fitted):
         assert has_tiny.any() and not has_tiny.all()
         assert np.all(flagged[has_tiny])
         assert not flagged.all()  # rows near the data skip the flush
+    from mbmf.bench import StagedPredictor
+
     stages: dict[str, float] = {}
-    flushed = p.predict(Z, stages=stages)
-    plain = replace(p, flush_tiny=False).predict(Z)
+    flushed = p.predict(Z)
+    staged = StagedPredictor(p, stages).predict(Z)  # the stages run one by one, timed
+    for a, b in zip(flushed, staged, strict=True):
+        assert np.array_equal(a, b)
+    plain = StagedPredictor(p, zeroing=False).predict(Z)
     # The GPs' own outputs differ only where they are themselves tiny ...
     for a, b in zip(flushed, plain, strict=True):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-280)
@@ -219,7 +223,7 @@ def test_tiny_kernel_values_are_zeroed_without_changing_predictions(fitted):
     S, A = raw[:, : fitted.n_state], raw[:, fitted.n_state :]
     with_flush = fitted.predict(S, A)
     try:
-        fitted.predictor = replace(p, flush_tiny=False)
+        fitted.predictor = StagedPredictor(p, zeroing=False)
         without = fitted.predict(S, A)
     finally:
         fitted.predictor = p

@@ -14,7 +14,6 @@ likelihood noise) to round-off; ``tests/test_gp_dynamics.py`` checks this.
 from __future__ import annotations
 
 import logging
-import time
 import warnings
 from dataclasses import dataclass
 
@@ -80,8 +79,8 @@ not at all; a prediction of :class:`GPDynamics` changes only if a next-state com
 itself that small. Stored trials re-run bit-identically (``tests/test_stored_results.py``)."""
 
 PREDICT_STAGES = ("inputs", "log-kernel GEMM", "flush", "exp", "GEMM", "row sums", "assemble")
-"""The stages :meth:`GPPredictor.predict` times when asked (``flush`` only where some
-kernel values are tiny)."""
+"""The stages of :meth:`GPPredictor.predict`, as ``mbmf.bench`` times them (``flush`` only
+where some kernel values are tiny)."""
 
 _LOG_FLOOR = -700.0
 """Log-kernel values are raised to this before the exp where some are below
@@ -143,9 +142,6 @@ class GPPredictor:
     quadratic: bool = False
     """``W[:, :, :N]`` holds a symmetric ``A`` with ``var = k** - k A k^T`` (sparse GPs)
     instead of ``L^{-T}`` with ``var = k** - |k L^{-T}|^2`` (exact GPs)."""
-    flush_tiny: bool = True
-    """Zero kernel values below :data:`TINY_KERNEL` (the same results, faster where
-    particles leave the data; ``False`` only to measure that, ``mbmf.bench``)."""
 
     @classmethod
     def from_gpy(cls, models: list[GPy.core.GP]) -> GPPredictor:
@@ -226,79 +222,90 @@ class GPPredictor:
     def n_out(self) -> int:
         return int(self.X.shape[0])
 
-    def predict(
-        self, Z: np.ndarray, stages: dict[str, float] | None = None
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def predict(self, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Predictive mean and variance (with likelihood noise) of every GP.
 
         Args:
             Z: ``(B, D)`` inputs in the units the GPs were trained in.
-            stages: if given, the seconds spent in each stage (:data:`PREDICT_STAGES`) are
-                added to it (``mbmf.bench`` reports them).
 
         Returns:
             ``(mean, var)``, each ``(B, n_out)``.
         """
-        lap = _Laps(stages) if stages is not None else _no_lap
-        B = Z.shape[0]
-        n, N = self.X.shape[:2]
-        # log k(z, x) = log s2 - |z|^2/2 - |x|^2/2 + z.x with z, x divided by the
-        # lengthscales: one GEMM per GP against [x, log s2 - |x|^2/2, 1] gives it, then one
-        # exp. Every GP at once (stacked arrays; the same operations per GP as one GP alone).
-        Zaug = np.empty((n, B, Z.shape[1] + 2))
-        Zi = Zaug[:, :, :-2]
-        np.divide(Z[None, :, :], self.lengthscale[:, None, :], out=Zi)
-        Zaug[:, :, -2] = 1.0
-        Zaug[:, :, -1] = -0.5 * np.einsum("ibd,ibd->ib", Zi, Zi)
-        lap("inputs")
-        Kx = Zaug @ np.swapaxes(self.Xaug, 1, 2)  # (n, B, N)
-        lap("log-kernel GEMM")
-        for i in range(n):
+        Zaug = self.inputs(Z)
+        Kx = self.log_kernel(Zaug)
+        for i in range(self.n_out):
             # Rows far from every training input hold log-kernel values that underflow,
             # where exp and the GEMM run many times slower. If any row of the block may,
             # the GP's whole block is raised to _LOG_FLOOR before the exp and every value
             # below TINY_KERNEL set to zero after it.
             K = Kx[i]
-            if self.flush_tiny and bool(np.any(Zaug[i, :, -1] < self.far[i])):
-                np.maximum(K, _LOG_FLOOR, out=K)
-                lap("flush")
+            if self.may_underflow(Zaug, i):
+                floor_log_kernel(K)
                 np.exp(K, out=K)
-                lap("exp")
-                K[K < TINY_KERNEL] = 0.0
-                lap("flush")
+                zero_tiny(K)
             else:
                 np.exp(K, out=K)
-                lap("exp")
-        G = Kx @ self.W  # (n, B, N + 1)
-        lap("GEMM")
-        # var = k(z, z) - |L^{-1} k|^2 (+ noise for the predictive). This is the stable
-        # form; GPy computes k K_y^{-1} k^T, which agrees up to round-off of order
-        # 1e-16 * cond(K_y) * variance (visible only where var is near the noise floor).
-        quad = np.einsum("ibj,ibj->ib", G[:, :, :N], Kx if self.quadratic else G[:, :, :N])
-        lap("row sums")
-        # (B, n) in C order, as callers reshape them per particle.
+        G = self.project(Kx)
+        return self.assemble(G, self.quadratic_form(Kx, G))
+
+    # The stages of predict (PREDICT_STAGES), one method each: mbmf.bench times them.
+    def inputs(self, Z: np.ndarray) -> np.ndarray:
+        """``(n_out, B, D + 2)``: each GP's ``[z / lengthscales, 1, -|z / lengthscales|^2 / 2]``.
+
+        log k(z, x) = log s2 - |z|^2/2 - |x|^2/2 + z.x with z, x divided by the
+        lengthscales: one GEMM per GP against ``[x, log s2 - |x|^2/2, 1]`` gives it, then one
+        exp. Every GP at once (stacked arrays; the same operations per GP as one GP alone).
+        """
+        n, B = self.X.shape[0], Z.shape[0]
+        Zaug = np.empty((n, B, Z.shape[1] + 2))
+        Zi = Zaug[:, :, :-2]
+        np.divide(Z[None, :, :], self.lengthscale[:, None, :], out=Zi)
+        Zaug[:, :, -2] = 1.0
+        Zaug[:, :, -1] = -0.5 * np.einsum("ibd,ibd->ib", Zi, Zi)
+        return Zaug
+
+    def log_kernel(self, Zaug: np.ndarray) -> np.ndarray:
+        """``(n_out, B, N)`` log-kernel values of the inputs (:meth:`inputs`) against the
+        training inputs."""
+        return Zaug @ np.swapaxes(self.Xaug, 1, 2)
+
+    def may_underflow(self, Zaug: np.ndarray, i: int) -> bool:
+        """Whether some row of GP ``i``'s block may hold a kernel value below
+        :data:`TINY_KERNEL` (so :meth:`predict` floors and zeroes that block)."""
+        return bool(np.any(Zaug[i, :, -1] < self.far[i]))
+
+    def project(self, Kx: np.ndarray) -> np.ndarray:
+        """``(n_out, B, N + 1)``: the kernel values (after the exp) times :attr:`W`."""
+        return Kx @ self.W
+
+    def quadratic_form(self, Kx: np.ndarray, G: np.ndarray) -> np.ndarray:
+        """``(n_out, B)``: ``k A k^T`` (sparse) or ``|k L^{-T}|^2`` (exact).
+
+        var = k(z, z) - |L^{-1} k|^2 (+ noise for the predictive). This is the stable form;
+        GPy computes k K_y^{-1} k^T, which agrees up to round-off of order
+        1e-16 * cond(K_y) * variance (visible only where var is near the noise floor).
+        """
+        N = self.X.shape[1]
+        return np.einsum("ibj,ibj->ib", G[:, :, :N], Kx if self.quadratic else G[:, :, :N])
+
+    def assemble(self, G: np.ndarray, quad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(mean, var)``, each ``(B, n_out)`` in C order (callers reshape them per
+        particle); the latent variance clipped as GPy does (at 1e-15), then the noise."""
+        N = self.X.shape[1]
         mean = np.ascontiguousarray(G[:, :, N].T)
-        # Latent variance clipped as GPy does (at 1e-15), then the likelihood noise.
         var = np.ascontiguousarray(np.maximum(self.variance[:, None] - quad, 1e-15).T)
         var += self.noise
-        lap("assemble")
         return mean, var
 
 
-class _Laps:
-    """``lap(stage)`` adds the seconds since the previous lap to ``totals[stage]``."""
-
-    def __init__(self, totals: dict[str, float]) -> None:
-        self.totals, self.t = totals, time.perf_counter()
-
-    def __call__(self, stage: str) -> None:
-        now = time.perf_counter()
-        self.totals[stage] = self.totals.get(stage, 0.0) + now - self.t
-        self.t = now
+def floor_log_kernel(K: np.ndarray) -> None:
+    """Raise log-kernel values to ``_LOG_FLOOR`` in place (before the exp)."""
+    np.maximum(K, _LOG_FLOOR, out=K)
 
 
-def _no_lap(stage: str) -> None:
-    """The lap of an untimed :meth:`GPPredictor.predict`."""
+def zero_tiny(K: np.ndarray) -> None:
+    """Set kernel values below :data:`TINY_KERNEL` to zero in place (after the exp)."""
+    K[K < TINY_KERNEL] = 0.0
 
 
 class GPDynamics:
@@ -402,8 +409,6 @@ class GPDynamics:
         self._train: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # numpy fit
         self.z_mean = self.z_std = self.y_mean = self.y_std = None
         self.n_state = 0
-        self.stage_times: dict[str, float] | None = None
-        """If a dict, :meth:`predict` adds the predictor's seconds per stage to it."""
 
     # ------------------------------------------------------------------ fitting
     def fit(self, data: Transitions, rng: np.random.Generator) -> FitInfo:
@@ -631,7 +636,7 @@ class GPDynamics:
         if self.predictor is None:
             raise RuntimeError("GPDynamics.predict called before fit")
         Zn = self.normalise_inputs(states, actions)
-        mean, var = self.predictor.predict(Zn, stages=self.stage_times)
+        mean, var = self.predictor.predict(Zn)
         if self.linear is not None:
             mean += self._linear_part(Zn)
         return states + self.y_mean + mean * self.y_std, var * self.y_std**2
