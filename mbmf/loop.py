@@ -245,59 +245,100 @@ def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> T
     state = TrialState(
         config, task=task, rng=rng, prefix=prefix, model_factory=model_factory, batched=batched
     )
-    task = state.task
     bar = _progress(config, progress)
+    bar.update(max(state.iteration - 1, 0))  # MB+MF(K): the K iterations taken from MB's
     while not state.done:
-        theta = state.ask()
-        # Lines 9-11: evaluate theta' on the real system (tell adds the data to D1 and D2).
-        t0 = time.perf_counter()
-        try:
-            ro = rollout(task, theta, seed=config.seed)
-        except SimulationDivergedError as err:
-            log.warning("%s; recorded as NaN, penalised in D2 with the worst cost", err)
-            state.tell(
-                theta,
-                cost=float("nan"),
-                transitions=err.partial,
-                diverged=True,
-                t_rollout=time.perf_counter() - t0,
-            )
-        else:
-            state.tell(
-                theta,
-                cost=ro.cost,
-                transitions=ro.transitions(),
-                t_rollout=time.perf_counter() - t0,
-            )
-        if state.records[-1].iteration > 0:
+        record = state.step(lambda theta: _execute(state.task, theta, config.seed))
+        if record.iteration > 0:
             bar.update()
     bar.close()
     return state.result
 
 
+def _execute(task: Task, theta: np.ndarray, seed: int) -> dict:
+    """Lines 9-11: run ``theta`` on the simulator; :meth:`TrialState.tell`'s arguments."""
+    with _Clock() as clock:
+        try:
+            ro = rollout(task, theta, seed=seed)
+        except SimulationDivergedError as err:
+            log.warning("%s; recorded as NaN, penalised in D2 with the worst cost", err)
+            told = dict(cost=float("nan"), transitions=err.partial, diverged=True)
+        else:
+            told = dict(cost=ro.cost, transitions=ro.transitions())
+    return {**told, "t_rollout": clock.seconds}
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """What a method does in iteration ``it`` (Section 6.1): the phase that proposes its
+    policy, and whether the dynamics model is refitted after it (Algorithm 1, lines 12-14).
+    Every method that uses a model (:attr:`mbmf.config.Config.uses_model`) also fits it
+    once after the initial policies (lines 4-5)."""
+
+    phase: Callable[[int, Config], str]
+    refit_after: Callable[[int, Config], bool]
+
+
+SCHEDULES: dict[str, Schedule] = {
+    "mf": Schedule(lambda it, c: "bo", lambda it, c: False),
+    "mb": Schedule(lambda it, c: "mb", lambda it, c: True),
+    "mb+mf": Schedule(lambda it, c: "mb" if it <= c.K else "bo", lambda it, c: it < c.K),
+    "mbmf": Schedule(lambda it, c: "mbmf", lambda it, c: it % c.F == 0),
+    "random": Schedule(lambda it, c: "random", lambda it, c: False),
+}
+"""The methods as one table. Phases: ``"mb"`` (``argmin J_L``), ``"bo"`` (the surface with a
+constant prior), ``"mbmf"`` (the surface with prior mean ``J_L``), ``"random"`` (a fresh
+``theta ~ N(0, I)``). MBMF with ``refit="auto"`` refits by the prior's error instead
+(:meth:`TrialState.tell`)."""
+
+
+class _Clock:
+    """``with _Clock() as c:`` ... ``c.seconds``: the wall time of the block."""
+
+    seconds = 0.0
+
+    def __enter__(self) -> _Clock:
+        self._t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.seconds = time.perf_counter() - self._t0
+
+
 @dataclass
 class _Asked:
-    """A policy handed out by :meth:`TrialState.ask` and not yet told."""
+    """A policy handed out by :meth:`TrialState.ask` and not yet told: what the record of
+    its execution takes from the proposal."""
 
     theta: np.ndarray
     iteration: int
     phase: str
-    info: dict
+    model_cost: float = float("nan")
+    model_cost_se: float = float("nan")
+    t_surface: float = 0.0
+    t_acquisition: float = 0.0
+    n_jl: int = 0
     surface: ResponseSurface | None = None
-    replayed: IterationRecord | None = None
 
 
 class TrialState:
     """One trial of Algorithm 1 (or a baseline) as a state: :meth:`ask` for the next policy
-    to execute, :meth:`tell` its execution; ``run_trial`` drives it with the simulator as
-    the real system, and :class:`mbmf.asktell.AskTell` with a system you run yourself.
+    to execute, :meth:`tell` its execution (:meth:`step`: both); ``run_trial`` drives it
+    with the simulator as the real system, and :class:`mbmf.asktell.AskTell` with a system
+    you run yourself.
 
     The state is the paper's: ``D1`` (dynamics data), ``D2`` (policies and their costs),
     the dynamics model ``f_L`` and ``J_L``, the common random numbers, and the records.
     The initial policies (Algorithm 1, lines 1-3) are asked like any other; once they are
-    all told the first model is trained (lines 4-5). Each later ask is line 7-8 (the
+    all told the first model is trained (lines 4-5). Each later ask is lines 7-8 (the
     surface and the acquisition; MB's ``argmin J_L``; a random draw for random search),
-    each tell lines 9-14 (the data, and the refit every ``F`` iterations).
+    each tell lines 9-14 (the data, and the refit the method's :data:`SCHEDULES` entry
+    asks for).
+
+    With ``prefix`` (an MB trial of the same settings and seed), an MB+MF(K) trial starts
+    as MB's state after its ``K`` iterations (their policies executed again on the
+    simulator, their model fits and proposals taken from the MB trial: identical by
+    construction) and continues under its own schedule.
 
     Args: as :func:`run_trial` (``task`` default ``make_task(config.task)``).
     """
@@ -335,10 +376,10 @@ class TrialState:
         self.noise = draw_common_noise(
             self.streams(_NOISE), task.horizon, config.n_particles, task.state_dim
         )
-        self.prefix = prefix
-        self.reuse = _check_prefix(prefix, config)
         self.initial = task.sample_theta(self.streams(_INIT), config.n_init)
         self._asked: _Asked | None = None
+        if _check_prefix(prefix, config):
+            self._continue_mb(prefix)
 
     # ---------------------------------------------------------------- progress
     @property
@@ -362,6 +403,11 @@ class TrialState:
         """The policy asked and not yet told (``None`` if none)."""
         return None if self._asked is None else self._asked.theta.copy()
 
+    def step(self, execute: Callable[[np.ndarray], dict]) -> IterationRecord:
+        """One execution: ``theta = ask()``, then ``tell(theta, **execute(theta))``."""
+        theta = self.ask()
+        return self.tell(theta, **execute(theta))
+
     # ---------------------------------------------------------------- ask
     def ask(self) -> np.ndarray:
         """The next policy parameters to execute, ``(d,)``: an initial policy (Algorithm 1,
@@ -371,97 +417,83 @@ class TrialState:
         Raises:
             RuntimeError: the trial is complete.
         """
-        if self._asked is not None:
-            return self._asked.theta.copy()
-        if self.done:
-            raise RuntimeError(
-                f"the trial is complete: {len(self.records)} executions told "
-                f"({self.config.n_init} initial policies and {self.config.iterations} "
-                "iterations)"
-            )
-        n = len(self.records)
-        if n < self.config.n_init:
-            self._asked = _Asked(self.initial[n], 0, "init", {})
-        else:
-            self._asked = self._propose(self.iteration)
+        if self._asked is None:
+            if self.done:
+                raise RuntimeError(
+                    f"the trial is complete: {len(self.records)} executions told "
+                    f"({self.config.n_init} initial policies and {self.config.iterations} "
+                    "iterations)"
+                )
+            n = len(self.records)
+            if n < self.config.n_init:
+                self._asked = _Asked(self.initial[n], 0, "init")
+            else:
+                self._asked = self._propose(self.iteration)
         return self._asked.theta.copy()
 
     def _propose(self, it: int) -> _Asked:
+        """Lines 7-8 of iteration ``it`` (or the baseline's proposal)."""
         config, task, streams, J_L = self.config, self.task, self.streams, self.J_L
         lo, hi = task.theta_low, task.theta_high
-        phase = _phase(config.method, it, config.K)
-        if self.reuse and it <= config.K:  # MB+MF(K): the first K iterations are MB's, replayed.
-            src = self.prefix.records[config.n_init - 1 + it]
-            info = dict(
-                model_cost=src.model_cost,
-                model_cost_se=src.model_cost_se,
-                t_acquisition=src.t_acquisition,
-                n_jl=src.n_jl,
-            )
-            return _Asked(np.asarray(src.theta), it, "mb", info, replayed=src)
-        t_surface = t_acq = 0.0
+        phase = SCHEDULES[config.method].phase(it, config)
         n_before = J_L.n_evaluations if J_L is not None else 0
+        starts = _best_thetas(self.D2_theta, self.D2_cost, _N_STARTS)
         surface = None
-        D2_theta, D2_cost = self.D2_theta, self.D2_cost
+        fit, acquire = _Clock(), _Clock()
         if phase == "random":
             # Random search (the tables' reference): a fresh theta ~ N(0, I) in the box.
             theta_new = task.sample_theta(streams(_RANDOM, it), 1)[0]
         elif phase == "mb":
-            # MB: the policy that minimises the model-based cost, found by DIRECT.
-            t0 = time.perf_counter()
-            # DIRECT, then local polish (also from the best policies seen); polish=0: DIRECT.
-            res = search(
-                J_L,
-                lo,
-                hi,
-                config.direct_maxfun,
-                config.polish,
-                starts=_best_thetas(D2_theta, D2_cost, _N_STARTS),
-                batch=self.batched,
-                rng=streams(_POLISH, it),
-            )
-            theta_new, t_acq = res.x, time.perf_counter() - t0
+            # MB: the policy that minimises the model-based cost: DIRECT, then a local
+            # polish (also from the best policies seen); polish=0: DIRECT alone.
+            with acquire:
+                theta_new = search(
+                    J_L,
+                    lo,
+                    hi,
+                    config.direct_maxfun,
+                    config.polish,
+                    starts=starts,
+                    batch=self.batched,
+                    rng=streams(_POLISH, it),
+                ).x
         else:
             # Line 7: the response surface on D2, prior mean J_L (MBMF) or constant (MF).
-            t0 = time.perf_counter()
-            distribution = phase == "mbmf" and config.prior == "distribution"
-            surface = ResponseSurface(
-                lo,
-                hi,
-                prior=J_L if phase == "mbmf" else None,
-                restarts=config.surface_restarts,
-                lengthscale_prior=bool(config.surface_lengthscale_prior),
-                bounds=config.surface_bounds,
-                warp=config.surface_warp,
-                prior_particles=J_L.particles if distribution else None,
-            )
-            surface.fit(np.stack(D2_theta), _penalised(D2_cost), streams(_SURFACE, it))
-            t_surface = time.perf_counter() - t0
+            with fit:
+                distribution = phase == "mbmf" and config.prior == "distribution"
+                surface = ResponseSurface(
+                    lo,
+                    hi,
+                    prior=J_L if phase == "mbmf" else None,
+                    restarts=config.surface_restarts,
+                    lengthscale_prior=bool(config.surface_lengthscale_prior),
+                    bounds=config.surface_bounds,
+                    warp=config.surface_warp,
+                    prior_particles=J_L.particles if distribution else None,
+                )
+                surface.fit(
+                    np.stack(self.D2_theta), _penalised(self.D2_cost), streams(_SURFACE, it)
+                )
             # Line 8: theta' = argmin of the acquisition (maximum expected improvement).
-            t0 = time.perf_counter()
-            theta_new, _ = propose(
-                surface,
-                config.direct_maxfun,
-                batch=self.batched,
-                acquisition=config.acquisition,
-                polish=config.polish,
-                starts=_best_thetas(D2_theta, D2_cost, _N_STARTS),
-                rng=streams(_POLISH, it),
-            )
-            t_acq = time.perf_counter() - t0
+            with acquire:
+                theta_new, _ = propose(
+                    surface,
+                    config.direct_maxfun,
+                    batch=self.batched,
+                    acquisition=config.acquisition,
+                    polish=config.polish,
+                    starts=starts,
+                    rng=streams(_POLISH, it),
+                )
         theta_new = np.clip(theta_new, lo, hi)
-        jl, jl_se = (
-            J_L.evaluate(theta_new) if J_L is not None and phase != "bo" else (np.nan, np.nan)
-        )
-        n_jl = (J_L.n_evaluations - n_before) if J_L is not None else 0
-        info = dict(
-            model_cost=float(jl),
-            model_cost_se=float(jl_se),
-            t_surface=t_surface,
-            t_acquisition=t_acq,
-            n_jl=n_jl,
-        )
-        return _Asked(theta_new, it, phase, info, surface=surface)
+        asked = _Asked(theta_new, it, phase, t_surface=fit.seconds, t_acquisition=acquire.seconds)
+        if J_L is not None and phase != "bo":
+            jl, jl_se = J_L.evaluate(theta_new)
+            asked.model_cost, asked.model_cost_se = float(jl), float(jl_se)
+        if J_L is not None:
+            asked.n_jl = J_L.n_evaluations - n_before
+        asked.surface = surface
+        return asked
 
     # ---------------------------------------------------------------- tell
     def tell(
@@ -503,75 +535,75 @@ class TrialState:
                 f"tell() for a policy that was not asked: the pending policy is "
                 f"{np.round(asked.theta, 6).tolist()}"
             )
-        config, it, phase = self.config, asked.iteration, asked.phase
         cost = float(cost)
         if not np.isfinite(cost) and not diverged:
             raise ValueError(f"cost {cost} is not finite; an execution that failed is diverged")
+        if asked.iteration == 0 and len(self.records) + 1 == self.config.n_init:
+            _check_some_finite(self.task, self.config, [*self.D2_cost, cost])
+        # Lines 9-11: the execution's data enter D1 (its finite transitions, the ones before
+        # any divergence) and D2 (NaN for a diverged run: penalised when the surface is fit).
         if transitions is not None and len(transitions):
-            self.D1.append(transitions)  # the finite transitions (before any divergence)
+            self.D1.append(transitions)
         self.D2_theta.append(np.asarray(asked.theta, float))
-        self.D2_cost.append(cost)  # NaN for a diverged run: penalised when the surface is fitted
+        self.D2_cost.append(cost)
+        # Lines 4-5 after the initial policies, 12-14 after an iteration: refit f_L and
+        # redefine J_L when the schedule says so.
+        refitted = self._refit_due(asked, cost)
+        with _Clock() as refit:
+            if refitted:
+                self._refit_model(asked.iteration)
+        self._asked = None
+        return self._record(
+            asked,
+            cost,
+            diverged,
+            t_rollout,
+            model_refit=refitted,
+            t_model=refit.seconds if refitted else 0.0,
+        )
+
+    def _refit_due(self, asked: _Asked, cost: float) -> bool:
+        """Whether the model is (re)fitted after the execution just told."""
+        config, it = self.config, asked.iteration
+        if it == 0:  # lines 4-5, once the initial policies are all told
+            return config.uses_model and len(self.records) + 1 == config.n_init
+        if it >= config.iterations:
+            return False  # no iteration follows the last one
+        if config.refit == "auto" and asked.phase == "mbmf":
+            # F=auto (beyond the paper): when the prior was newly wrong at theta'.
+            return asked.surface.prior_error(asked.theta, cost) > config.refit_z
+        return SCHEDULES[config.method].refit_after(it, config)
+
+    def _record(self, asked: _Asked, cost, diverged, t_rollout, **fields) -> IterationRecord:
+        """The record of an execution (complete: its refit included) appended to the
+        trial's records."""
         records = self.result.records
         best = min(
             [r.best_cost for r in records[-1:] if np.isfinite(r.best_cost)]
             + ([cost] if np.isfinite(cost) else []),
             default=float("nan"),
         )
-        info = asked.info
         record = IterationRecord(
-            iteration=it,
-            phase=phase,
+            iteration=asked.iteration,
+            phase=asked.phase,
             theta=tuple(float(x) for x in asked.theta),
-            cost=cost,
+            cost=float(cost),
             best_cost=float(best),
-            model_cost=info.get("model_cost", float("nan")),
-            model_cost_se=info.get("model_cost_se", float("nan")),
-            model_refit=False,
+            model_cost=asked.model_cost,
+            model_cost_se=asked.model_cost_se,
             diverged=bool(diverged),
             n_transitions=sum(len(t) for t in self.D1),
             t_rollout=float(t_rollout),
-            **{k: info.get(k, 0.0) for k in ("t_model", "t_surface", "t_acquisition")},
-            n_jl=info.get("n_jl", 0),
+            t_surface=asked.t_surface,
+            t_acquisition=asked.t_acquisition,
+            n_jl=asked.n_jl,
+            **fields,
         )
         records.append(record)
-        self._asked = None
-        method, K = config.method, config.K
-        if it == 0 and len(records) == config.n_init:
-            self._start()
-        elif asked.replayed is not None:  # the replayed MB iterations carry MB's model fits
-            src = asked.replayed
-            if src.model_refit and it < K:
-                self._mark_refit(src.t_model)
-        elif it > 0:
-            # Lines 12-14: every F iterations (MB: every iteration) refit f_L, redefine J_L;
-            # refit="auto" (beyond the paper): when the prior was newly wrong at theta'.
-            if config.refit == "auto" and phase == "mbmf":
-                refit = asked.surface.prior_error(asked.theta, cost) > config.refit_z
-            else:
-                refit = _needs_model_after(method, it, K, config.F)
-            if it < config.iterations and refit:
-                self._mark_refit(self._refit_model(it))
-        return records[-1]
+        return record
 
-    def _start(self) -> None:
-        """After the initial policies: Algorithm 1, lines 4-5 (train f_L on D1, define J_L)."""
-        config, method, K = self.config, self.config.method, self.config.K
-        if not any(np.isfinite(self.D2_cost)):
-            raise RuntimeError(
-                f"{self.task.name}: every one of the {config.n_init} initial policies diverged "
-                "(see the warnings above): no cost to learn from; check the task's simulation "
-                "and policy box"
-            )
-        if config.uses_model and not (self.reuse and K > 0) and _phase(method, 1, K) != "bo":
-            self._mark_refit(self._refit_model(0))
-        elif self.reuse and K > 0:  # the replayed MB iterations carry MB's own model fits
-            src = self.prefix.records[config.n_init - 1]
-            records = self.result.records
-            records[-1] = _replace(records[-1], model_refit=src.model_refit, t_model=src.t_model)
-
-    def _refit_model(self, iteration: int) -> float:
+    def _refit_model(self, iteration: int) -> None:
         """Algorithm 1, lines 4-5 and 13-14: train f_L on D1 and (re)define J_L."""
-        t0 = time.perf_counter()
         if not self.D1:
             raise RuntimeError(
                 "no finite transitions to fit the dynamics model: every rollout so far diverged"
@@ -581,12 +613,36 @@ class TrialState:
         if self.J_L is None or getattr(model, "learns", True):
             self.J_L = ModelCost(self.task, model, self.noise)  # same common random numbers
         # (a model that does not learn from D1, e.g. a simulator, keeps J_L and its cache)
-        return time.perf_counter() - t0
 
-    def _mark_refit(self, t_model: float) -> None:
-        records = self.result.records
-        last = records[-1]
-        records[-1] = _replace(last, model_refit=True, t_model=last.t_model + t_model)
+    def _continue_mb(self, prefix: TrialResult) -> None:
+        """MB+MF(K) from MB's state after ``K`` iterations: the MB trial's policies executed
+        again (the same data), with its proposals and its model fits up to iteration ``K``
+        (MB refits after ``K`` too; MB+MF needs no model after it)."""
+        config = self.config
+        for src in prefix.records[: config.n_init + config.K]:
+            asked = _Asked(
+                np.asarray(src.theta),
+                src.iteration,
+                src.phase,
+                model_cost=src.model_cost,
+                model_cost_se=src.model_cost_se,
+                t_acquisition=src.t_acquisition,
+                n_jl=src.n_jl,
+            )
+            told = _execute(self.task, asked.theta, config.seed)
+            if told["transitions"] is not None and len(told["transitions"]):
+                self.D1.append(told["transitions"])
+            self.D2_theta.append(np.asarray(asked.theta, float))
+            self.D2_cost.append(float(told["cost"]))
+            refit = src.model_refit and src.iteration < config.K
+            self._record(
+                asked,
+                told["cost"],
+                told.get("diverged", False),
+                told["t_rollout"],
+                model_refit=refit,
+                t_model=src.t_model if refit else 0.0,
+            )
 
     # ---------------------------------------------------------------- persistence
     def __getstate__(self) -> dict:
@@ -690,31 +746,21 @@ def _penalised(costs: list[float]) -> np.ndarray:
     return np.where(finite, y, y[finite].max())
 
 
+def _check_some_finite(task: Task, config: Config, costs: list[float]) -> None:
+    """Raise before the initial policies are all told if every one of them diverged."""
+    if not any(np.isfinite(costs)):
+        raise RuntimeError(
+            f"{task.name}: every one of the {config.n_init} initial policies diverged (see the "
+            "warnings above): no cost to learn from; check the task's simulation and policy box"
+        )
+
+
 def _best_thetas(thetas: list[np.ndarray], costs: list[float], n: int) -> np.ndarray:
     """The ``n`` observed policies of lowest finite cost, best first: ``(<= n, d)``."""
     y = np.asarray(costs, dtype=float)
     order = [i for i in np.argsort(np.where(np.isfinite(y), y, np.inf), kind="stable")]
     keep = [i for i in order if np.isfinite(y[i])][:n]
     return np.stack([thetas[i] for i in keep]) if keep else np.empty((0, len(thetas[0])))
-
-
-def _phase(method: str, it: int, K: int) -> str:
-    if method == "mb" or (method == "mb+mf" and it <= K):
-        return "mb"
-    if method in ("mbmf", "random"):
-        return method
-    return "bo"
-
-
-def _needs_model_after(method: str, it: int, K: int, F: int = 1) -> bool:
-    """Does the method refit the dynamics model after iteration ``it``?"""
-    if method == "mb":
-        return True
-    if method == "mb+mf":
-        return it < K
-    if method == "mbmf":
-        return it % F == 0
-    return False
 
 
 def _check_prefix(prefix: TrialResult | None, config: Config) -> bool:
@@ -730,12 +776,6 @@ def _check_prefix(prefix: TrialResult | None, config: Config) -> bool:
     if want != have or len(prefix.records) < config.n_init + config.K:
         raise ValueError("prefix must be an MB trial with the same settings and seed")
     return True
-
-
-def _replace(record: IterationRecord, **changes) -> IterationRecord:
-    from dataclasses import replace
-
-    return replace(record, **changes)
 
 
 class _NoBar:
