@@ -1001,7 +1001,7 @@ def bench_trials(
     runs with ``F=1`` (its refit every iteration, the most model work). ``iterations``:
     per task (default the paper's); ``base``: settings of both sides (tests: small ones)."""
     from mbmf.config import preset_settings
-    from mbmf.experiments import PAPER
+    from mbmf.paper import PAPER
 
     candidate = CANDIDATE if candidate is None else candidate
     if baseline is None:

@@ -18,8 +18,8 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from mbmf.config import Config
-from mbmf.experiments import PAPER
+from mbmf.config import Config, Method
+from mbmf.paper import PAPER
 
 __all__ = [
     "BIAS_F",
@@ -231,10 +231,10 @@ def results(task: str, params: dict, *, store=None, progress: bool = True) -> pd
     """The study's trials of ``task`` for checked notebook ``params`` (:func:`check`),
     computed and stored where missing."""
     from mbmf.config import preset_settings
-    from mbmf.experiments import run_sweep
     from mbmf.models import make_model
     from mbmf.notebook import ParameterError, result_store
     from mbmf.results import results_frame
+    from mbmf.sweep import run_sweep
 
     models = list(params["models"]) or list(BIAS_MODELS[task])
     usable = []
@@ -263,8 +263,8 @@ def results(task: str, params: dict, *, store=None, progress: bool = True) -> pd
 
 def figure_name(params: dict) -> str:
     """``"bias"`` for the committed settings, else ``"bias-"`` followed by what differs."""
-    from mbmf.notebook import FIGURES
     from mbmf.notebook import figure_name as name_of
+    from mbmf.paper import FIGURES
 
     paper = FIGURES["bias"]
     differs = {k: v for k, v in params.items() if k in ("models", "F") and v not in ((), 0)}
@@ -274,5 +274,5 @@ def figure_name(params: dict) -> str:
 
 
 def _F(table: pd.DataFrame) -> int:
-    labels = [lab for lab in table["label"] if lab.startswith("MBMF")]
-    return int(labels[0].split("=")[1].rstrip(")")) if labels else 0
+    periods = [m.F for m in map(Method.parse, table["label"]) if m.name == "mbmf"]
+    return periods[0] if periods else 0

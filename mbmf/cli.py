@@ -11,7 +11,7 @@
 
 A result set is a package version and a preset: ``status`` shows this version's paper set by
 default, ``reproduce`` the one the committed notebooks show
-(:data:`mbmf.notebook.SHOWN_VERSION`); another version's trials are read, never computed.
+(:data:`mbmf.paper.SHOWN_VERSION`); another version's trials are read, never computed.
 
 Every setting of :class:`mbmf.config.Config` has an option (defaults: ``Config``'s, or those
 of ``--preset``, :data:`mbmf.config.PRESETS`; an option given explicitly wins).
@@ -23,7 +23,7 @@ as stored) and exits with status 1. Output to a closed pipe (``mbmf status | hea
 quietly with status 141.
 
 A sweep estimated at more than an hour of compute
-(:data:`mbmf.experiments.LONG_SWEEP_SECONDS`, from the stored trials of the same
+(:data:`mbmf.sweep.LONG_SWEEP_SECONDS`, from the stored trials of the same
 configurations) prints its estimate first; on a terminal ``run`` and ``reproduce`` then ask
 before starting it (``--yes``: do not ask); elsewhere they go on. SIGTERM unwinds like
 Ctrl-C (the worker processes are shut down, finished trials are kept) and exits with status
@@ -275,7 +275,7 @@ def build_parser() -> argparse.ArgumentParser:
         "parameters (the trials they need that are missing are still computed)",
     )
     _add_preset(rep, "the paper set and the notebooks")
-    _add_version(rep, "the one the notebooks show, mbmf.notebook.SHOWN_VERSION", "reproduced")
+    _add_version(rep, "the one the notebooks show, mbmf.paper.SHOWN_VERSION", "reproduced")
     rep.add_argument(
         "--out",
         metavar="DIR",
@@ -289,8 +289,9 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-_WARNING_LOGGERS = ("mbmf.results", "mbmf.experiments")
-"""Loggers whose warnings (e.g. an unreadable stored trial) read ``mbmf: warning: ...``."""
+_WARNING_LOGGERS = ("mbmf.results", "mbmf.sweep", "mbmf.paper")
+"""Loggers whose warnings (e.g. an unreadable stored trial or optimal policy) read
+``mbmf: warning: ...``."""
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -321,8 +322,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _dispatch(args) -> int:
     from mbmf.config import ConfigError
-    from mbmf.experiments import SchedulerError, SweepCancelled, SweepError
     from mbmf.results import ResultStoreError
+    from mbmf.sweep import SchedulerError, SweepCancelled, SweepError
 
     try:
         commands = {"run": _run, "verify": _verify, "status": _status, "reproduce": _reproduce}
@@ -396,7 +397,7 @@ def _store(args):
 
 
 def _check_parallel(args) -> None:
-    from mbmf.experiments import SchedulerError, check_scheduler_address
+    from mbmf.sweep import SchedulerError, check_scheduler_address
 
     if args.jobs < 1 and args.jobs != -1:
         raise _UsageError(f"--jobs must be a positive integer or -1; got {args.jobs}")
@@ -413,8 +414,8 @@ def _check_parallel(args) -> None:
 
 
 def _sweep(configs, store, client, args) -> list:
-    """:func:`mbmf.experiments.run_sweep` with the options of the command line."""
-    from mbmf.experiments import run_sweep
+    """:func:`mbmf.sweep.run_sweep` with the options of the command line."""
+    from mbmf.sweep import run_sweep
 
     return run_sweep(
         configs,
@@ -427,7 +428,7 @@ def _sweep(configs, store, client, args) -> list:
 
 
 def _confirm(args):
-    """The ``confirm`` of :func:`mbmf.experiments.run_sweep`: print the estimate of a long
+    """The ``confirm`` of :func:`mbmf.sweep.run_sweep`: print the estimate of a long
     sweep, then ask on a terminal (unless ``--yes``); elsewhere go on."""
 
     def confirm(text: str) -> bool:
@@ -445,7 +446,7 @@ def _confirm(args):
 
 def _client(args):
     """Connect to the scheduler (if any) before anything is computed."""
-    from mbmf.experiments import connect
+    from mbmf.sweep import connect
 
     if args.scheduler is None:
         return None
@@ -454,7 +455,7 @@ def _client(args):
 
 def _run(args) -> int:
     from mbmf.config import Config, ConfigError, preset_settings
-    from mbmf.experiments import prefix_config
+    from mbmf.sweep import prefix_config
 
     if args.trials < 1:
         raise ConfigError(f"trials must be at least 1; got {args.trials}")
@@ -496,8 +497,8 @@ def _run(args) -> int:
 
 def _verify(args) -> int:
     from mbmf.config import Config, ConfigError, preset_settings
-    from mbmf.experiments import PAPER
     from mbmf.numerics import verify
+    from mbmf.paper import PAPER
 
     if args.trials < 1:
         raise ConfigError(f"trials must be at least 1; got {args.trials}")
@@ -573,14 +574,8 @@ def _set_name(preset: str) -> str:
 def _status(args) -> int:
     import mbmf
     from mbmf.config import PRESETS_BY_VERSION, preset_settings
-    from mbmf.experiments import (
-        PAPER,
-        compute_projection,
-        describe_estimate,
-        paper_configs,
-        reference_configs,
-    )
-    from mbmf.notebook import SHOWN_VERSION
+    from mbmf.paper import PAPER, SHOWN_VERSION, paper_configs, reference_configs
+    from mbmf.sweep import compute_projection, describe_estimate
 
     store = _store(args)
     settings = preset_settings(args.preset, store.version)
@@ -725,8 +720,8 @@ def _seed_ranges(seeds) -> str:
 def _optimal_policies(store) -> tuple[list[dict], list]:
     """The stored optimal policies of this store's version, and the unreadable files
     (:class:`mbmf.results.StaleResult`, checked as trial files are:
-    :func:`mbmf.experiments.check_optimal_doc`)."""
-    from mbmf.experiments import check_optimal_doc
+    :func:`mbmf.paper.check_optimal_doc`)."""
+    from mbmf.paper import check_optimal_doc
     from mbmf.results import CorruptResultError, StaleResult
 
     good, bad = [], []
@@ -751,14 +746,14 @@ def _task_names() -> tuple[str, ...]:
 
 def _reproduce(args) -> int:
     from mbmf.config import preset_settings
-    from mbmf.experiments import (
+    from mbmf.paper import (
         PAPER,
         PAPER_TRIALS,
+        SHOWN_VERSION,
         optimal_policy,
         paper_configs,
         reference_configs,
     )
-    from mbmf.notebook import SHOWN_VERSION
     from mbmf.paths import notebooks_dir
 
     if args.version is None:
@@ -848,12 +843,12 @@ def _reproduce(args) -> int:
 
 def _notebook_parameters(stem: str, wanted: dict) -> dict:
     """The parameters ``mbmf reproduce`` gives notebook ``stem``: ``wanted``, except that a
-    study of ours with its own settings in :data:`mbmf.notebook.FIGURES` (one that names its
+    study of ours with its own settings in :data:`mbmf.paper.FIGURES` (one that names its
     number of trials, e.g. ``bias``: the revised preset on 3 design seeds) keeps its own
     trials, preset and result set, whatever those of the paper set; and a notebook that
-    shows another result set than :data:`mbmf.notebook.SHOWN_VERSION` (``presets``: 0.1.0's,
+    shows another result set than :data:`mbmf.paper.SHOWN_VERSION` (``presets``: 0.1.0's,
     which holds its fast preset) keeps it when the shown set is reproduced."""
-    from mbmf.notebook import FIGURES, SHOWN_VERSION
+    from mbmf.paper import FIGURES, SHOWN_VERSION
 
     these = dict(wanted)
     study = FIGURES.get(stem, {})

@@ -6,6 +6,7 @@ whole configuration is stored with every result (:meth:`Config.to_dict`).
 
 from __future__ import annotations
 
+import math
 import numbers
 import re
 import typing
@@ -16,8 +17,8 @@ import numpy as np
 __all__ = [
     "Config",
     "KEYED_IF_CHANGED",
-    "LABEL_PATTERN",
     "METHODS",
+    "Method",
     "NEUTRAL",
     "PRESETS",
     "PRESETS_BY_VERSION",
@@ -36,9 +37,81 @@ METHODS = ("mf", "mb", "mb+mf", "mbmf", "random")
 """The methods of the paper (Section 6.1, "Baselines details"), and random search: the best
 of as many executions of ``theta ~ N(0, I)`` in the box (the reference of every table: it
 shows how much a method learns)."""
-LABEL_PATTERN = re.compile(r"^(MF|MB|MB\+MF|MBMF|Random)(?: \(([KF])=(\d+|auto)\))?$")
-"""The form of :attr:`Config.label` (``"MF"``, ``"MB+MF (K=5)"``, ``"MBMF (F=10)"``,
-``"MBMF (F=auto)"``): groups method, ``"K"`` or ``"F"``, and its value."""
+_LABEL = re.compile(r"^(MF|MB|MB\+MF|MBMF|Random)(?: \(([KF])=(\d+|auto)\))?$")
+"""The form of a label (:attr:`Method.label`): groups method, ``"K"`` or ``"F"``, its value."""
+_SETTING_OF = {"MB+MF": "K", "MBMF": "F"}
+"""The one setting a method's label names."""
+
+
+@dataclass(frozen=True)
+class Method:
+    """A method with the one setting that tells its configurations apart in the paper:
+    MB+MF's switch point ``K``, MBMF's refit period ``F`` (or ``auto``, the automatic refit
+    rule). What :attr:`Config.label` names, and how results frames are ordered.
+
+    Settings a method does not use are normalised as :class:`Config` does (``F`` to 1 unless
+    MBMF with a fixed period, ``K`` to 0 unless MB+MF, ``auto`` to false unless MBMF), so
+    ``Method.parse(config.label) == config.method_value``.
+    """
+
+    name: str
+    """One of :data:`METHODS`."""
+    F: int = 1
+    K: int = 0
+    auto: bool = False
+
+    def __post_init__(self) -> None:
+        if self.name not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}; got {self.name!r}")
+        auto = bool(self.auto) and self.name == "mbmf"
+        object.__setattr__(self, "auto", auto)
+        object.__setattr__(self, "F", int(self.F) if self.name == "mbmf" and not auto else 1)
+        object.__setattr__(self, "K", int(self.K) if self.name == "mb+mf" else 0)
+
+    @property
+    def label(self) -> str:
+        """``"MF"``, ``"MB"``, ``"MB+MF (K=5)"``, ``"MBMF (F=10)"``, ``"MBMF (F=auto)"`` or
+        ``"Random"``: stored in every results frame, so never changed."""
+        if self.name == "mbmf":
+            return f"MBMF (F={'auto' if self.auto else self.F})"
+        if self.name == "mb+mf":
+            return f"MB+MF (K={self.K})"
+        if self.name == "random":
+            return "Random"
+        return self.name.upper()
+
+    @property
+    def sort_key(self) -> tuple[int, int, float]:
+        """The paper's order: MF, MB, MB+MF by ``K``, MBMF by ``F`` (``F=auto`` after the
+        fixed ones), then random search (:data:`METHODS`)."""
+        return METHODS.index(self.name), self.K, math.inf if self.auto else self.F
+
+    @property
+    def settings(self) -> dict[str, str | int]:
+        """The :class:`Config` fields of this method: ``method`` and the one it names."""
+        if self.auto:
+            return {"method": self.name, "refit": "auto"}
+        which = {"mb+mf": "K", "mbmf": "F"}.get(self.name)
+        return {"method": self.name, **({which: getattr(self, which)} if which else {})}
+
+    @classmethod
+    def parse(cls, label: str) -> Method:
+        """The method of a label (:attr:`label`), e.g. ``"MB+MF (K=5)"``.
+
+        Raises:
+            ValueError: ``label`` is not a method label.
+        """
+        m = _LABEL.match(label) if isinstance(label, str) else None
+        if m is not None:
+            family, which, value = m.groups()
+            if which == _SETTING_OF.get(family) and (value != "auto" or which == "F"):
+                if value == "auto":
+                    return cls("mbmf", auto=True)
+                return cls(family.lower(), **({which: int(value)} if which else {}))
+        raise ValueError(
+            f"unknown method label {label!r}; the labels are MF, MB, MB+MF (K=<k>), "
+            "MBMF (F=<f>), MBMF (F=auto) and Random"
+        )
 
 
 KEYED_IF_CHANGED: dict[str, int | str] = {
@@ -146,7 +219,7 @@ optimum even with the true simulator as its model."""
 RELEASED = ("0.1.0", "0.2.0")
 """Versions whose result sets are complete and frozen: their stored trials are read, never
 computed by this version (whose code differs). The notebooks show the newest complete set
-(:data:`mbmf.notebook.FIGURES`)."""
+(:data:`mbmf.paper.FIGURES`)."""
 
 
 class ConfigError(ValueError):
@@ -419,15 +492,14 @@ class Config:
             object.__setattr__(self, "K", 0)
 
     @property
+    def method_value(self) -> Method:
+        """The method with its setting (``K``, ``F`` or ``F=auto``): what the label names."""
+        return Method(self.method, F=self.F, K=self.K, auto=self.refit == "auto")
+
+    @property
     def label(self) -> str:
-        """Human-readable method label, e.g. ``"MBMF (F=10)"``."""
-        if self.method == "mbmf":
-            return f"MBMF (F={'auto' if self.refit == 'auto' else self.F})"
-        if self.method == "mb+mf":
-            return f"MB+MF (K={self.K})"
-        if self.method == "random":
-            return "Random"
-        return self.method.upper()
+        """Human-readable method label, e.g. ``"MBMF (F=10)"`` (:attr:`Method.label`)."""
+        return self.method_value.label
 
     @property
     def uses_model(self) -> bool:

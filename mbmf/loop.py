@@ -668,7 +668,7 @@ def run_task(
     config = Config(task=task.name, method=method, **settings)
     if store is None:
         return run_trial(config, task=task, progress=progress)
-    from mbmf.experiments import SweepError, run_sweep
+    from mbmf.sweep import SweepError, run_sweep
 
     store = store if isinstance(store, ResultStore) else ResultStore(store)
     try:  # the sweep's store logic: load, MB prefix first (stored), store at once

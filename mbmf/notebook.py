@@ -21,22 +21,22 @@ from collections.abc import Sequence
 
 import pandas as pd
 
+from mbmf.analysis import summary_table
 from mbmf.config import (
-    LABEL_PATTERN,
     PRESETS,
     PRESETS_BY_VERSION,
     Config,
     ConfigError,
+    Method,
     preset_settings,
     schedule_error,
 )
-from mbmf.experiments import PAPER, run_sweep, summary_table
+from mbmf.paper import FIGURES, PAPER, PAPER_TRIALS
 from mbmf.results import ResultStore, results_frame
+from mbmf.sweep import run_sweep
 
 __all__ = [
-    "FIGURES",
     "ParameterError",
-    "SHOWN_VERSION",
     "check",
     "config_of",
     "configs_of",
@@ -224,19 +224,14 @@ def check(**params) -> dict:
 
 def config_of(task: str, label: str, **settings) -> Config:
     """The configuration of a method label (``"MF"``, ``"MB"``, ``"MB+MF (K=5)"``,
-    ``"MBMF (F=10)"``) on ``task``; ``settings`` are the other :class:`Config` fields."""
-    m = LABEL_PATTERN.match(label)
-    if m is None:
-        raise ParameterError(f"unknown method label {label!r}")
-    method, which, value = m.groups()
-    expected = {"MB+MF": "K", "MBMF": "F"}.get(method)
-    if which != expected:
-        raise ParameterError(f"unknown method label {label!r}")
-    if value == "auto" and which != "F":
-        raise ParameterError(f"unknown method label {label!r}")
-    extra = {"refit": "auto"} if value == "auto" else {which: int(value)} if which else {}
+    ``"MBMF (F=10)"``, :meth:`mbmf.config.Method.parse`) on ``task``; ``settings`` are the
+    other :class:`Config` fields."""
     try:
-        return Config(task=task, method=method.lower(), **extra, **settings)
+        method = Method.parse(label)
+    except ValueError as err:
+        raise ParameterError(str(err)) from None
+    try:
+        return Config(task=task, **method.settings, **settings)
     except ConfigError as err:
         raise ParameterError(str(err)) from err
 
@@ -267,13 +262,13 @@ def results(
     **settings,
 ) -> pd.DataFrame:
     """The stored results of ``labels`` (``trials`` seeds from ``seed``), computing and storing
-    the missing trials first (:func:`mbmf.experiments.run_sweep`, with a progress bar).
+    the missing trials first (:func:`mbmf.sweep.run_sweep`, with a progress bar).
 
     The trials are those of the result set ``version`` (default: this package's version)
     at ``preset`` (the settings that version gave it, :func:`mbmf.config.preset_settings`),
     with ``settings`` (other :class:`~mbmf.config.Config` fields) on top. Only the current
     version's trials are computed; those of another version (a released set, e.g. 0.1.0)
-    are read, and a missing one raises :class:`mbmf.experiments.OtherVersionError`.
+    are read, and a missing one raises :class:`mbmf.sweep.OtherVersionError`.
 
     Returns:
         A frame of :func:`mbmf.results.results_frame`: one row per trial and execution.
@@ -334,52 +329,11 @@ def final_costs(frame: pd.DataFrame) -> pd.DataFrame:
     return table.round(2)
 
 
-SHOWN_VERSION = "0.2.0"
-"""The result set the committed notebooks show: the newest complete paper set. A new
-version's paper set is computed in blocks of seeds and committed as it goes (``mbmf status``
-shows its progress) while the notebooks show the previous one; once all 30 trials of every
-configuration are stored this becomes the new version and the notebooks are re-executed on
-it. Until then no notebook computes a paper trial. 0.2.0's set was completed in this way
-(the 0.1.0 set stays stored and readable: ``-p version '0.1.0'``)."""
-
-_V = {"version": SHOWN_VERSION, "preset": "paper"}
-
-FIGURES: dict[str, dict] = {
-    "fig1": {**_V, "task": "point-mass", "iterations": 25, "F": 10, "K": 5, "seed": 0},
-    "fig2": {**_V, "iterations": 25, "F": 10, "seed": 0, "budget": 6000},
-    "fig3": {**_V, "task": "arm-push", "iterations": 20, "F": 1, "K": 15, "seed": 0},
-    "fig4": {**_V, "iterations": 20, "F": 1, "trial": 0, "n_frames": 6},
-    "fig5": {**_V, "task": "point-mass", "iterations": 25, "Ks": (5, 10, 15, 20), "seed": 0},
-    "fig6": {**_V, "task": "point-mass", "iterations": 25, "Fs": (1, 5, 10), "seed": 0},
-    "fig7": {**_V, "task": "arm-push", "iterations": 20, "Ks": (5, 10, 15), "seed": 0},
-    "fig8": {**_V, "task": "arm-push", "iterations": 20, "Fs": (1, 5, 10), "seed": 0},
-    "table1": {**_V, "task": "point-mass", "iterations": 25, "seed": 0},
-    "table2": {**_V, "task": "arm-push", "iterations": 20, "seed": 0},
-    "presets": {"version": "0.1.0", "compare": "fast", "seed": 0},
-    "bias": {
-        "version": "0.1.0",
-        "preset": "revised",
-        "tasks": ("point-mass", "arm-push"),
-        "seed": 100,
-        "trials": 3,
-    },
-}
-"""The paper's settings of each figure, and the result set (``version``) it shows. The
-number of trials is the paper's 30 (:data:`mbmf.experiments.PAPER_TRIALS`) unless named: a
-study of ours that is not the paper's, such as ``bias`` on the design seeds, names its own,
-which ``mbmf reproduce`` uses instead. ``presets`` and ``bias`` show version 0.1.0's sets (the
-fast preset against the paper's settings; the model-bias study at the ``revised`` settings,
-0.2.0's defaults): neither is recomputed at 0.2.0 (each would cost hours; the README,
-"Result sets")."""
-
-
 def figure_name(figure: str, params: dict) -> str:
     """``figure`` (e.g. ``"fig3"``) when ``params`` hold the paper's settings of it
-    (:data:`FIGURES`, with the paper's number of trials unless it names its own), else
+    (:data:`mbmf.paper.FIGURES`, with the paper's number of trials unless it names its own), else
     ``figure`` followed by the settings that differ (``"fig3-F10"``, ``"fig1-trials1"``), so
     a run with other settings keeps the paper's figure."""
-    from mbmf.experiments import PAPER_TRIALS
-
     paper = {"trials": PAPER_TRIALS, **FIGURES[figure]}
     parts = []
     for name, value in params.items():

@@ -1,14 +1,14 @@
-"""The paper's figures and tables (Section 6 and the appendix), drawn from stored results.
+"""The paper's figures (Section 6 and the appendix), drawn from stored results.
 
 The notebooks only call these functions; each returns a :class:`matplotlib.figure.Figure`
-(or a :class:`pandas.DataFrame`) and never calls ``plt.show()``:
+and never calls ``plt.show()`` (the tables and the claims are :mod:`mbmf.analysis`'s):
 
 * :func:`learning_curves`: Figs. 1 and 3 (and the appendix sweeps, Figs. 5-8): the best
   cost so far against the iteration, mean and standard deviation over trials.
 * :func:`trajectories_figure`: Fig. 2, point-mass trajectories of the learned controllers.
 * :func:`filmstrip` / :func:`filmstrip_figure`: Fig. 4, MuJoCo frames of the arm.
-* :func:`results_table`: Tables 1 and 2, ours beside the paper's (:data:`PAPER_TABLES`).
-* :func:`claims`: the paper's claims, checked on our results.
+* :func:`final_costs_figure`: Tables 1 and 2 as a picture; :func:`paired_figure`: every
+  method against MB on the same seeds; :func:`setting_figure`: two settings compared.
 * :func:`save`: ``figures/<name>.png`` and ``.pdf``.
 
 Figures are built as :class:`~matplotlib.figure.Figure` objects without pyplot (no global
@@ -24,13 +24,10 @@ the columns ``key``, ``label``, ``task``, ``method``, ``F``, ``K``, ``seed``,
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import sys
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
 
 import matplotlib
 import numpy as np
@@ -54,106 +51,30 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Circle, Rectangle  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-from mbmf.config import LABEL_PATTERN, METHODS  # noqa: E402
-from mbmf.experiments import paired_curves, summary_table  # noqa: E402
+from mbmf.analysis import (  # noqa: E402
+    curve_stats,
+    final_stats,
+    label_order,
+    one_task,
+    paired_curves,
+)
+from mbmf.config import Method  # noqa: E402
 from mbmf.loop import TrialResult  # noqa: E402
 from mbmf.task import SimulationDivergedError, Task, make_task, rollout  # noqa: E402
 
 __all__ = [
-    "FIGURE_LABELS",
-    "PAPER_TABLES",
-    "Claim",
-    "PaperTable",
     "best_policies",
-    "claims",
-    "curve_stats",
     "filmstrip",
     "filmstrip_figure",
     "final_costs_figure",
     "learning_curves",
     "paired_figure",
-    "results_table",
+    "round_plotted",
     "save",
-    "style",
     "setting_figure",
-    "sweep_labels",
+    "style",
     "trajectories_figure",
 ]
-
-
-# ------------------------------------------------------------------ the paper's numbers
-@dataclass(frozen=True)
-class PaperTable:
-    """One results table of the paper's appendix."""
-
-    number: int
-    """Table number in the paper."""
-    iterations: int
-    """Iterations after which the costs are reported."""
-    trials: int
-    """Trials per configuration."""
-    rows: dict[str, tuple[float, float]]
-    """``label -> (mean, standard deviation)`` of the final best cost, in the paper's order."""
-
-
-PAPER_TABLES: dict[str, PaperTable] = {
-    "point-mass": PaperTable(
-        number=1,
-        iterations=25,
-        trials=30,
-        rows={
-            "MF": (22.83, 10.81),
-            "MB": (9.86, 4.10),
-            "MB+MF (K=5)": (11.91, 4.02),
-            "MB+MF (K=10)": (11.16, 3.87),
-            "MB+MF (K=15)": (10.24, 3.31),
-            "MB+MF (K=20)": (10.08, 4.02),
-            "MBMF (F=1)": (9.80, 2.62),
-            "MBMF (F=5)": (8.34, 3.38),
-            "MBMF (F=10)": (7.50, 2.93),
-        },
-    ),
-    "arm-push": PaperTable(
-        number=2,
-        iterations=20,
-        trials=30,
-        rows={
-            "MF": (54.60, 9.85),
-            "MB": (49.54, 12.13),
-            "MB+MF (K=5)": (53.70, 9.58),
-            "MB+MF (K=10)": (53.19, 10.68),
-            "MB+MF (K=15)": (49.70, 10.64),
-            "MBMF (F=1)": (46.38, 7.54),
-            "MBMF (F=5)": (49.25, 10.50),
-            "MBMF (F=10)": (51.36, 10.44),
-        },
-    ),
-}
-"""Tables 1 (point mass, 25 iterations) and 2 (arm, 20 iterations) of the paper, 30 trials."""
-
-
-def sweep_labels(task: str, over: str) -> list[str]:
-    """Labels of an appendix sweep figure: MF and MB for reference, then every ``K``
-    (``over="K"``: Figs. 5 and 7) or every ``F`` (``over="F"``: Figs. 6 and 8) of ``task``."""
-    from mbmf.experiments import PAPER
-
-    if over not in ("K", "F"):
-        raise ValueError(f"over must be 'K' or 'F'; got {over!r}")
-    spec = PAPER[task]
-    if over == "K":
-        return ["MF", "MB", *[f"MB+MF (K={k})" for k in spec.K]]
-    return ["MF", "MB", *[f"MBMF (F={f})" for f in spec.F]]
-
-
-FIGURE_LABELS: dict[str, list[str]] = {
-    "fig1": ["MF", "MB", "MB+MF (K=5)", "MBMF (F=10)", "Random"],
-    "fig3": ["MBMF (F=1)", "MB+MF (K=15)", "MB", "MF", "Random"],
-    "fig5": sweep_labels("point-mass", "K"),
-    "fig6": sweep_labels("point-mass", "F"),
-    "fig7": sweep_labels("arm-push", "K"),
-    "fig8": sweep_labels("arm-push", "F"),
-}
-"""The configurations shown in each learning-curve figure of the paper."""
 
 
 # ------------------------------------------------------------------ styles
@@ -167,18 +88,18 @@ _FAMILY_STYLE = {
 _MARKERS = ("o", "s", "^", "D", "v", "P")
 
 
-_AUTO_ORDER = 10**6
-"""Where ``F=auto`` sorts among the fixed ``F`` (after them)."""
+def _method(label: str) -> Method | None:
+    """The method a label names (:meth:`Method.parse`); ``None`` for another label."""
+    try:
+        return Method.parse(label)
+    except ValueError:
+        return None
 
 
-def _parse_label(label: str) -> tuple[str | None, int]:
-    """``"MB+MF (K=5)"`` -> ``("mb+mf", 5)``; ``"MF"`` -> ``("mf", 0)``; ``"MBMF (F=auto)"``
-    -> ``("mbmf", _AUTO_ORDER)``; unknown: ``None``."""
-    m = LABEL_PATTERN.match(label)
-    if m is None:
-        return None, 0
-    value = m.group(3) or "0"
-    return m.group(1).lower(), _AUTO_ORDER if value == "auto" else int(value)
+def _family(label: str) -> str | None:
+    """``"mb+mf"`` for ``"MB+MF (K=5)"``, ...; ``None`` for a label that names no method."""
+    method = _method(label)
+    return None if method is None else method.name
 
 
 def style(labels: Sequence[str]) -> dict[str, dict]:
@@ -191,7 +112,7 @@ def style(labels: Sequence[str]) -> dict[str, dict]:
     """
     families: dict[str | None, list[str]] = {}
     for label in labels:
-        families.setdefault(_parse_label(label)[0], []).append(label)
+        families.setdefault(_family(label), []).append(label)
     out: dict[str, dict] = {}
     others = iter(matplotlib.rcParams["axes.prop_cycle"].by_key()["color"][4:] or ["k"])
     for family, members in families.items():
@@ -203,7 +124,7 @@ def style(labels: Sequence[str]) -> dict[str, dict]:
         if len(members) == 1:
             out[members[0]] = {"color": color, "linestyle": linestyle}
             continue
-        members = sorted(members, key=lambda lab: _parse_label(lab)[1])
+        members = sorted(members, key=lambda lab: _method(lab).sort_key)
         shades = matplotlib.colormaps[cmap](np.linspace(0.45, 0.95, len(members)))
         for i, label in enumerate(members):
             out[label] = {
@@ -213,75 +134,6 @@ def style(labels: Sequence[str]) -> dict[str, dict]:
                 "markersize": 4,
             }
     return out
-
-
-# ------------------------------------------------------------------ frames
-_METHOD_ORDER = {m: i for i, m in enumerate(METHODS)}
-_SETTINGS_EXCLUDE = {"key", "label", "seed", "iteration", "phase", "theta"}
-
-
-def _one_task(frame: pd.DataFrame, task: str | None = None) -> pd.DataFrame:
-    """The rows of ``task`` (or the frame's only task); an error if the frame mixes tasks."""
-    if task is not None:
-        frame = frame[frame["task"] == task]
-        if frame.empty:
-            raise ValueError(f"the frame has no results of task {task!r}")
-        return frame
-    tasks = list(dict.fromkeys(frame["task"]))
-    if len(tasks) > 1:
-        raise ValueError(f"the frame mixes tasks {tasks}; select one (frame[frame.task == ...])")
-    return frame
-
-
-def _label_order(frame: pd.DataFrame) -> list[str]:
-    """The frame's labels in the paper's order (MF, MB, MB+MF by K, MBMF by F)."""
-    heads = frame.drop_duplicates("label")
-    keys = [
-        (_METHOD_ORDER.get(r.method, len(METHODS)), int(r.K), _parse_label(r.label)[1], r.label)
-        for r in heads.itertuples()
-    ]
-    return [k[-1] for k in sorted(keys)]
-
-
-def _final_stats(frame: pd.DataFrame, task: str) -> pd.DataFrame:
-    """Mean, std (ddof=1), n of the final best cost per label (indexed by label)."""
-    table = summary_table(_one_task(frame, task))
-    dup = table["label"][table["label"].duplicated()]
-    if len(dup):
-        raise ValueError(
-            f"several configurations share the label(s) {sorted(set(dup))} (e.g. different "
-            "budgets); select one configuration per label"
-        )
-    return table.set_index("label")
-
-
-def curve_stats(frame: pd.DataFrame, labels: Sequence[str] | None = None) -> pd.DataFrame:
-    """Mean and standard deviation over trials of the best cost so far, per iteration.
-
-    The best cost after iteration ``i`` of a trial is the ``best_cost`` of its last record
-    with ``iteration == i`` (iteration 0: after the initial policies).
-
-    Returns:
-        Columns ``label``, ``iteration``, ``mean``, ``std`` (sample, ``ddof=1``; NaN for one
-        trial), ``n`` (trials), in the order of ``labels`` (default: the paper's order).
-    """
-    frame = _one_task(frame)
-    labels = _label_order(frame) if labels is None else list(labels)
-    missing = [lab for lab in labels if lab not in set(frame["label"])]
-    if missing:
-        raise ValueError(f"no results for {missing}; the frame has {_label_order(frame)}")
-    rows = frame[frame["label"].isin(labels)]
-    _final_stats(rows, str(rows["task"].iloc[0]))  # one configuration per label
-    per_trial = rows.groupby(["label", "key", "iteration"], sort=False)["best_cost"].last()
-    stats = (
-        per_trial.groupby(level=["label", "iteration"])
-        .agg(mean="mean", std="std", n="count")
-        .reset_index()
-    )
-    stats["label"] = pd.Categorical(stats["label"], categories=labels, ordered=True)
-    stats = stats.sort_values(["label", "iteration"]).reset_index(drop=True)
-    stats["label"] = stats["label"].astype(str)
-    return stats
 
 
 # ------------------------------------------------------------------ Figs. 1, 3, 5-8
@@ -295,11 +147,12 @@ def learning_curves(
 ) -> Figure:
     """Learning curves: the cost of the best policy run so far against the iteration.
 
-    Fig. 1 (point mass: ``FIGURE_LABELS["fig1"]``) and Fig. 3 (arm: ``"fig3"``) show the
-    mean over trials (line) and the standard deviation (shaded band, mean +- std). The
-    appendix Figs. 5-8 ("the mean cost obtained for different switching points K" /
-    "prior update frequencies F", with MB and MF for reference: :func:`sweep_labels`) show
-    the mean only: pass ``band=False``. Iteration 0 is the best of the initial policies.
+    Fig. 1 (point mass: ``mbmf.paper.FIGURE_LABELS["fig1"]``) and Fig. 3 (arm: ``"fig3"``)
+    show the mean over trials (line) and the standard deviation (shaded band, mean +- std).
+    The appendix Figs. 5-8 ("the mean cost obtained for different switching points K" /
+    "prior update frequencies F", with MB and MF for reference:
+    :func:`mbmf.paper.sweep_labels`) show the mean only: pass ``band=False``. Iteration 0 is
+    the best of the initial policies.
 
     Args:
         frame: results of one task (:func:`mbmf.results.results_frame`).
@@ -349,7 +202,7 @@ def best_policies(
     Returns:
         ``label -> [theta of seed s for s in seeds]``.
     """
-    frame = _one_task(frame)
+    frame = one_task(frame)
     out: dict[str, list[np.ndarray]] = {}
     for label in labels:
         thetas = []
@@ -412,7 +265,7 @@ def trajectories_figure(
 
     Each panel shows the arena walls, the obstacles as grey circles at their true positions
     and radii, the start (red circle) and the goal (green circle), the optimal trajectory
-    (dotted red; :func:`mbmf.experiments.optimal_policy`) and, per method, the trajectory of
+    (dotted red; :func:`mbmf.paper.optimal_policy`) and, per method, the trajectory of
     its best policy after the last iteration.
 
     Args:
@@ -530,219 +383,6 @@ def filmstrip_figure(
     return fig
 
 
-# ------------------------------------------------------------------ Tables 1 and 2
-def _pm(mean: float, std: float) -> str:
-    if not np.isfinite(mean):
-        return ""
-    return f"{mean:.2f} ± {std:.2f}" if np.isfinite(std) else f"{mean:.2f}"
-
-
-def results_table(
-    frame: pd.DataFrame,
-    task: str,
-    paper: Mapping[str, PaperTable] = PAPER_TABLES,
-    *,
-    decimals: int | None = 2,
-) -> pd.DataFrame:
-    """Tables 1 (point mass) and 2 (arm): ours beside the paper's.
-
-    Ours is the mean and standard deviation (``ddof=1``) over trials of the best cost after
-    each trial's final iteration (:func:`mbmf.experiments.summary_table`).
-
-    Args:
-        frame: results (other tasks are ignored).
-        task: ``"point-mass"`` (Table 1) or ``"arm-push"`` (Table 2).
-        paper: the paper's tables (default :data:`PAPER_TABLES`).
-        decimals: round the numeric columns (``None``: keep full precision).
-
-    Returns:
-        One row per configuration, the paper's first (in its order; ours NaN with ``n = 0``
-        where we have no results), then any others of ours. Columns ``label``, ``mean``,
-        ``std``, ``n``, ``iterations`` (ours), ``paper_mean``, ``paper_std``, ``paper_n``,
-        ``paper_iterations``, and the texts ``ours`` and ``paper`` (``"9.86 ± 4.10"``).
-    """
-    ours = _final_stats(frame, task) if (frame["task"] == task).any() else None
-    ref = paper.get(task)
-    labels = list(ref.rows) if ref else []
-    if ours is not None:
-        labels += [lab for lab in _label_order(frame[frame["task"] == task]) if lab not in labels]
-    rows = []
-    for label in labels:
-        have = ours is not None and label in ours.index
-        mean, std = ref.rows[label] if ref and label in ref.rows else (math.nan, math.nan)
-        rows.append(
-            {
-                "label": label,
-                "mean": float(ours.at[label, "mean"]) if have else math.nan,
-                "std": float(ours.at[label, "std"]) if have else math.nan,
-                "n": int(ours.at[label, "n"]) if have else 0,
-                "iterations": int(ours.at[label, "iterations"]) if have else pd.NA,
-                "paper_mean": mean,
-                "paper_std": std,
-                "paper_n": ref.trials if ref and label in ref.rows else 0,
-                "paper_iterations": ref.iterations if ref and label in ref.rows else pd.NA,
-            }
-        )
-    table = pd.DataFrame(rows)
-    for col in ("iterations", "paper_iterations"):
-        table[col] = table[col].astype("Int64")
-    if decimals is not None:
-        table = table.round({c: decimals for c in ("mean", "std", "paper_mean", "paper_std")})
-    table["ours"] = [_pm(m, s) for m, s in zip(table["mean"], table["std"], strict=True)]
-    table["paper"] = [
-        _pm(m, s) for m, s in zip(table["paper_mean"], table["paper_std"], strict=True)
-    ]
-    return table
-
-
-# ------------------------------------------------------------------ the claims
-class Claim(NamedTuple):
-    """One of the paper's claims, checked on our results."""
-
-    claim: str
-    holds: bool
-    evidence: str
-    """The numbers behind the verdict (rounded to 2 decimals)."""
-
-
-def _f(x: float) -> str:
-    return f"{x:.2f}"
-
-
-def _se_diff(stats: pd.DataFrame, a: str, b: str) -> float:
-    """Standard error of ``mean_a - mean_b`` (a std of one trial counts as 0)."""
-    var = [np.nan_to_num(stats.at[lab, "std"]) ** 2 / stats.at[lab, "n"] for lab in (a, b)]
-    return float(math.sqrt(sum(var)))
-
-
-def _labels_of(stats: pd.DataFrame, method: str) -> list[str]:
-    return [lab for lab in stats.index if stats.at[lab, "method"] == method]
-
-
-def _missing(claim: str, what: str) -> Claim:
-    return Claim(claim, False, f"no results for {what}")
-
-
-def _mf_is_worst(stats: pd.DataFrame) -> Claim:
-    claim = "MF is worst"
-    others = [lab for lab in stats.index if lab != "MF"]
-    if "MF" not in stats.index or not others:
-        return _missing(claim, "MF and at least one other method")
-    nxt = max(others, key=lambda lab: stats.at[lab, "mean"])
-    mf, worst = stats.at["MF", "mean"], stats.at[nxt, "mean"]
-    return Claim(claim, bool(mf > worst), f"MF {_f(mf)} vs the next worst, {nxt} {_f(worst)}")
-
-
-def _mbmf_k_does_not_beat_mb(stats: pd.DataFrame) -> Claim:
-    claim = "MB+MF does not beat MB (for every K)"
-    ks = _labels_of(stats, "mb+mf")
-    if "MB" not in stats.index or not ks:
-        return _missing(claim, "MB and MB+MF")
-    mb = stats.at["MB", "mean"]
-    beaten = [lab for lab in ks if stats.at[lab, "mean"] < mb]
-    parts = ", ".join(f"{lab} {_f(stats.at[lab, 'mean'])}" for lab in ks)
-    tail = f"; lower than MB: {', '.join(beaten)}" if beaten else ""
-    return Claim(claim, not beaten, f"MB {_f(mb)}; {parts}{tail}")
-
-
-def _baselines(stats: pd.DataFrame) -> list[str]:
-    return [lab for lab in stats.index if stats.at[lab, "method"] != "mbmf"]
-
-
-def _best(stats: pd.DataFrame, labels: Sequence[str]) -> str:
-    return min(labels, key=lambda lab: stats.at[lab, "mean"])
-
-
-def _best_mbmf_beats_baselines(stats: pd.DataFrame) -> Claim:
-    claim = "the best MBMF beats every baseline"
-    mbmf, base = _labels_of(stats, "mbmf"), _baselines(stats)
-    if not mbmf or not base:
-        return _missing(claim, "MBMF and at least one baseline")
-    best, rival = _best(stats, mbmf), _best(stats, base)
-    a, b = stats.at[best, "mean"], stats.at[rival, "mean"]
-    se = _se_diff(stats, best, rival)
-    ev = f"{best} {_f(a)} vs the best baseline, {rival} {_f(b)} (standard error {_f(se)})"
-    return Claim(claim, bool(a < b), ev)
-
-
-def _best_mbmf_smaller_spread(stats: pd.DataFrame) -> Claim:
-    claim = "the best MBMF has a smaller spread than every baseline"
-    mbmf, base = _labels_of(stats, "mbmf"), _baselines(stats)
-    if not mbmf or not base:
-        return _missing(claim, "MBMF and at least one baseline")
-    best = _best(stats, mbmf)
-    rival = min(base, key=lambda lab: stats.at[lab, "std"])
-    a, b = stats.at[best, "std"], stats.at[rival, "std"]
-    ev = f"std of {best} {_f(a)} vs the smallest baseline std, {rival} {_f(b)}"
-    return Claim(claim, bool(a < b), ev)
-
-
-def _every_f_as_good_as_best_baseline(stats: pd.DataFrame) -> Claim:
-    claim = "every F is at least as good as the best baseline"
-    mbmf, base = _labels_of(stats, "mbmf"), _baselines(stats)
-    if not mbmf or not base:
-        return _missing(claim, "MBMF and at least one baseline")
-    rival = _best(stats, base)
-    b = stats.at[rival, "mean"]
-    parts, bad = [], []
-    for lab in mbmf:
-        a, se = stats.at[lab, "mean"], _se_diff(stats, lab, rival)
-        parts.append(f"{lab} {_f(a)} (limit {_f(b + se)})")
-        if not a <= b + se:
-            bad.append(lab)
-    tail = f"; worse: {', '.join(bad)}" if bad else ""
-    return Claim(claim, not bad, f"best baseline {rival} {_f(b)}; {', '.join(parts)}{tail}")
-
-
-def _large_f_lags_mb(stats: pd.DataFrame) -> Claim:
-    fs = _labels_of(stats, "mbmf")
-    if "MB" not in stats.index or not fs:
-        return _missing("a large F lags MB", "MB and MBMF")
-    lab = max(fs, key=lambda x: stats.at[x, "F"])
-    claim = f"a large F (F={int(stats.at[lab, 'F'])}) lags MB"
-    a, b = stats.at[lab, "mean"], stats.at["MB", "mean"]
-    return Claim(claim, bool(a > b), f"{lab} {_f(a)} vs MB {_f(b)}")
-
-
-def claims(frame: pd.DataFrame, task: str) -> list[Claim]:
-    """The paper's claims (Section 6.2, 6.3 and the appendix), checked on our results.
-
-    All comparisons use the final best cost (Tables 1 and 2): its mean, standard deviation
-    (``ddof=1``) and number ``n`` of trials per configuration. "Baselines" are MF, MB and
-    every MB+MF(K); "the best MBMF" is the F with the lowest mean.
-
-    * "A beats B" / "A lags B": the mean of A is lower / higher than that of B (as the
-      paper compares its tables); "does not beat" is its negation.
-    * "smaller spread": a smaller standard deviation.
-    * "A is at least as good as B" (point mass, every F against the best baseline, i.e.
-      the one with the lowest mean): ``mean_A <= mean_B + se``, with
-      ``se = sqrt(std_A^2 / n_A + std_B^2 / n_B)`` the standard error of the difference of
-      the two means (a configuration with one trial counts with ``std = 0``).
-
-    Claims: for every task "MF is worst", "MB+MF does not beat MB (for every K)", "the best
-    MBMF beats every baseline", "the best MBMF has a smaller spread than every baseline";
-    random search (the tables' reference row) takes part in none of them;
-    point mass also "every F is at least as good as the best baseline"; arm also "a large F
-    (F=<largest F>) lags MB". A claim whose configurations have no results does not hold.
-
-    Returns:
-        :class:`Claim` tuples ``(claim, holds, evidence)``; evidence numbers are rounded to
-        2 decimals, so the text is deterministic.
-    """
-    stats = _final_stats(frame[frame["method"] != "random"], task)  # the paper's methods
-    out = [
-        _mf_is_worst(stats),
-        _mbmf_k_does_not_beat_mb(stats),
-        _best_mbmf_beats_baselines(stats),
-        _best_mbmf_smaller_spread(stats),
-    ]
-    if task == "point-mass":
-        out.append(_every_f_as_good_as_best_baseline(stats))
-    if task == "arm-push":
-        out.append(_large_f_lags_mb(stats))
-    return out
-
-
 def final_costs_figure(frame: pd.DataFrame, task: str, *, seed: int = 0) -> Figure:
     """Tables 1 and 2 as a picture: the final best cost of every trial (dots, spread
     sideways by a seeded jitter), and the mean +- standard deviation (bar) per
@@ -753,9 +393,9 @@ def final_costs_figure(frame: pd.DataFrame, task: str, *, seed: int = 0) -> Figu
         task: the task.
         seed: seed of the sideways jitter of the dots (the figure is deterministic).
     """
-    rows = _one_task(frame, task)
-    stats = _final_stats(rows, task)
-    labels = _label_order(rows)
+    rows = one_task(frame, task)
+    stats = final_stats(rows, task)
+    labels = label_order(rows)
     final = rows.groupby("key", sort=False).tail(1)
     styles = style(labels)
     rng = np.random.default_rng(seed)
@@ -779,7 +419,7 @@ def final_costs_figure(frame: pd.DataFrame, task: str, *, seed: int = 0) -> Figu
 
 def paired_figure(frame: pd.DataFrame, task: str, *, reference: str = "MB") -> Figure:
     """Every method's learning curve minus ``reference``'s on the same seeds
-    (:func:`mbmf.experiments.paired_curves`): mean over the seeds (line) +- its standard
+    (:func:`mbmf.analysis.paired_curves`): mean over the seeds (line) +- its standard
     error (band), one panel per family (MF, MB+MF, MBMF). Below zero is better than the
     reference; the band shows whether a difference is more than seed-to-seed noise.
 
@@ -788,21 +428,21 @@ def paired_figure(frame: pd.DataFrame, task: str, *, reference: str = "MB") -> F
         task: the task.
         reference: the label subtracted (drawn as the zero line).
     """
-    rows = _one_task(frame, task)
-    _final_stats(rows, task)  # one configuration per label
+    rows = one_task(frame, task)
+    final_stats(rows, task)  # one configuration per label
     curves = paired_curves(rows, reference)
     if curves.empty:
         raise ValueError(f"no trial of {task!r} shares a seed with a {reference!r} trial")
     labels = list(dict.fromkeys(curves["label"]))
     styles = style(labels)
-    families = list(dict.fromkeys(_parse_label(lab)[0] or lab for lab in labels))
+    families = list(dict.fromkeys(_family(lab) or lab for lab in labels))
     fig = Figure(figsize=(3.3 * len(families) + 0.6, 3.6), layout="constrained")
     axes = np.atleast_1d(fig.subplots(1, len(families), sharey=True))
     n = curves["n"].astype(int)
     for ax, family in zip(axes, families, strict=True):
         ax.axhline(0.0, color="k", lw=1, alpha=0.6)
         for label in labels:
-            if (_parse_label(label)[0] or label) != family:
+            if (_family(label) or label) != family:
                 continue
             c = curves[curves["label"] == label]
             it, mean = c["iteration"].to_numpy(), c["mean"].to_numpy(dtype=float)
@@ -822,12 +462,12 @@ def paired_figure(frame: pd.DataFrame, task: str, *, reference: str = "MB") -> F
 
 
 def setting_figure(diffs: pd.DataFrame, *, base: str, other: str) -> Figure:
-    """:func:`mbmf.experiments.setting_differences` as a picture: per task (one panel
+    """:func:`mbmf.analysis.setting_differences` as a picture: per task (one panel
     each) and configuration, the mean per-seed difference ``other - base`` of the final
     best cost (dot) +- its standard error (bar), and of the curve average (open dot).
 
     Args:
-        diffs: the frame of :func:`~mbmf.experiments.setting_differences`.
+        diffs: the frame of :func:`~mbmf.analysis.setting_differences`.
         base, other: names of the two settings, for the labels (e.g. ``"paper"``, ``"fast"``).
     """
     if diffs.empty:

@@ -468,7 +468,7 @@ class ResultStore:
     :class:`CorruptResultError` naming it, ``strict=True``), :meth:`stale` lists it as
     ``"unreadable"`` with the reason, :meth:`load_all` and :meth:`to_frame` skip it with a
     logged warning naming the file (or raise, ``strict=True``), and
-    :func:`mbmf.experiments.run_sweep` sets it aside (:meth:`set_aside`, renamed
+    :func:`mbmf.sweep.run_sweep` sets it aside (:meth:`set_aside`, renamed
     ``*.corrupt``, never deleted) and recomputes the trial.
 
     Raises:
@@ -768,7 +768,7 @@ class ResultStore:
     def load_seeds(self, configs: Iterable[Config]) -> list[TrialResult]:
         """Every stored trial (of this version) of the configurations of ``configs`` with
         the seed aside: their trials of any seed, e.g. to estimate what other seeds cost
-        (:func:`mbmf.experiments.run_sweep`). Unreadable files are left out."""
+        (:func:`mbmf.sweep.run_sweep`). Unreadable files are left out."""
         wanted = {c.replace(seed=0) for c in configs}
         folders = sorted({f"{c.task}/{method_slug(c)}" for c in wanted})
         good, _ = self._scan(keep_docs=True, folders=folders)

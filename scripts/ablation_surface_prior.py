@@ -20,8 +20,10 @@ import argparse
 import numpy as np
 import pandas as pd
 
-from mbmf.experiments import PAPER, paper_configs, run_sweep, summary_table
+from mbmf.analysis import summary_table
+from mbmf.paper import PAPER, paper_configs
 from mbmf.results import ResultStore
+from mbmf.sweep import run_sweep
 
 TASKS = ("point-mass", "arm-push")
 

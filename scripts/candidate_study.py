@@ -29,8 +29,9 @@ import numpy as np
 import mbmf
 from mbmf.bench import BASELINE_VERSION, CANDIDATE, parse_settings
 from mbmf.config import Config, preset_settings
-from mbmf.experiments import PAPER, compute_seconds, run_sweep
+from mbmf.paper import PAPER
 from mbmf.results import ResultStore
+from mbmf.sweep import compute_seconds, run_sweep
 
 TRIALS = (("mb", 1), ("mbmf", 1))
 """``(method, F)`` of the study: MB and MBMF with its refit every iteration."""

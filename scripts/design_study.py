@@ -19,9 +19,10 @@ import time
 import numpy as np
 
 from mbmf.config import Config, preset_settings
-from mbmf.experiments import PAPER, compute_seconds, run_sweep
 from mbmf.notebook import config_of
+from mbmf.paper import PAPER
 from mbmf.results import ResultStore
+from mbmf.sweep import compute_seconds, run_sweep
 
 _NO_MODEL = {"mf", "random"}
 

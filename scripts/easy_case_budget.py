@@ -16,8 +16,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from mbmf.config import Config  # noqa: E402
 from mbmf.envs.arm_push import REFERENCE_THETA as ARM_REFERENCE  # noqa: E402
 from mbmf.envs.point_mass import REFERENCE_THETA  # noqa: E402
-from mbmf.experiments import PAPER  # noqa: E402
 from mbmf.loop import run_trial  # noqa: E402
+from mbmf.paper import PAPER  # noqa: E402
 from mbmf.task import make_task, rollout  # noqa: E402
 
 REFERENCE = {"point-mass": REFERENCE_THETA, "arm-push": ARM_REFERENCE}

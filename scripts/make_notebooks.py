@@ -18,7 +18,7 @@ from pathlib import Path
 import nbformat
 from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
 
-from mbmf.notebook import FIGURES
+from mbmf.paper import FIGURES
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -42,7 +42,7 @@ COMPUTED_NOTE = (
 
 def _paper(figure: str, *names: str) -> dict[str, str]:
     """The notebook's default parameters ``names`` as source text: the paper's settings of
-    ``figure`` (:data:`mbmf.notebook.FIGURES`, which also names the saved figure)."""
+    ``figure`` (:data:`mbmf.paper.FIGURES`, which also names the saved figure)."""
     values = {n: FIGURES[figure][n] for n in names}
     return {n: repr(list(v)) if isinstance(v, tuple) else repr(v) for n, v in values.items()}
 
@@ -165,7 +165,7 @@ def notebooks(trials: int) -> dict[str, list]:
             "the path of the best policy that MB, MF and MBMF (F) found in `iterations` "
             "iterations, run on the real system, with the obstacles at their true positions "
             "(the learners never observe them) and the optimal trajectory: a policy search on "
-            "the true simulator with `budget` rollouts (`mbmf.experiments.optimal_policy`), as "
+            "the true simulator with `budget` rollouts (`mbmf.paper.optimal_policy`), as "
             "the paper's Fig. 2.\n\n"
             + COMPUTED_NOTE.format(nb="notebooks/fig2.ipynb", example="-p F 5")
         ),
@@ -177,7 +177,7 @@ def notebooks(trials: int) -> dict[str, list]:
             }
         ),
         new_code_cell(
-            f"{IMPORTS}\nfrom mbmf.experiments import optimal_policy\n\n"
+            f"{IMPORTS}\nfrom mbmf.paper import optimal_policy\n\n"
             "p = notebook.check(\n    panels=panels, iterations=iterations, seed=seed, F=F, "
             "budget=budget,\n    preset=preset, version=version, jobs=jobs,\n)\n"
             'labels = ["MB", "MF", f"MBMF (F={p[\'F\']})"]'
@@ -252,7 +252,7 @@ def notebooks(trials: int) -> dict[str, list]:
                 f"{iterations} iterations, every configuration of the paper, ours beside the "
                 f"paper's Table {number}. Our simulator differs from the paper's, so the "
                 "absolute numbers differ; below the table, the paper's claims checked on our "
-                "results (`mbmf.plots.claims` says how each is decided).\n\n"
+                "results (`mbmf.analysis.claims` says how each is decided).\n\n"
                 + TRIALS_NOTE.format(nb=f"notebooks/table{number}.ipynb", example="-p trials 30")
             ),
             _parameters(
@@ -265,8 +265,8 @@ def notebooks(trials: int) -> dict[str, list]:
             ),
             new_code_cell(
                 f"{IMPORTS}\n"
-                "from mbmf.experiments import (\n"
-                "    PAPER,\n    PAPER_TRIALS,\n    model_bias,\n    paired_differences,\n)\n\n"
+                "from mbmf.analysis import claims, model_bias, paired_differences, results_table\n"
+                "from mbmf.paper import PAPER, PAPER_TRIALS\n\n"
                 "p = notebook.check(\n    task=task, trials=trials, iterations=iterations, "
                 "seed=seed, preset=preset,\n    version=version, jobs=jobs,\n)\n"
                 'spec = PAPER[p["task"]]\n'
@@ -277,7 +277,7 @@ def notebooks(trials: int) -> dict[str, list]:
             ),
             _load(_results_call('p["task"]', 'p["trials"]')),
             new_code_cell(SHOWN + "print(notebook.describe(frame))"),
-            new_code_cell('plots.results_table(frame, p["task"])[["label", "ours", "n", "paper"]]'),
+            new_code_cell('results_table(frame, p["task"])[["label", "ours", "n", "paper"]]'),
             new_markdown_cell(
                 "Every trial's final best cost (dots) and the mean +- standard deviation (bars):"
             ),
@@ -290,20 +290,20 @@ def notebooks(trials: int) -> dict[str, list]:
                 'if p["trials"] < PAPER_TRIALS:\n'
                 "    print(f\"{p['trials']} trials per configuration (the paper: {PAPER_TRIALS}): "
                 'the verdicts below are provisional.")\n'
-                'for claim in plots.claims(frame, p["task"]):\n'
+                'for claim in claims(frame, p["task"]):\n'
                 '    verdict = "holds" if claim.holds else "does NOT hold"\n'
                 '    print(f"{claim.claim}: {verdict} ({claim.evidence})")'
             ),
             new_markdown_cell(
                 "How far the model-based cost was from the true one where the model-based "
-                "methods went (`mbmf.experiments.model_bias`): over every policy proposed with "
+                "methods went (`mbmf.analysis.model_bias`): over every policy proposed with "
                 "a dynamics model, the error `J_L(theta') - J(theta')` (median and mean), its "
                 "median size, and the share of proposals where the model was optimistic "
                 "(`J_L < J`). MF has no model; MB+MF's rows are its first K (MB) iterations."
             ),
             new_code_cell('model_bias(frame).drop(columns="task").set_index("label").round(2)'),
             new_markdown_cell(
-                "Each method against MB on the same seeds (`mbmf.experiments."
+                "Each method against MB on the same seeds (`mbmf.analysis."
                 "paired_differences`): trials with the same seed share their initial policies, "
                 "so the per-seed difference is free of the seed-to-seed spread in the table "
                 "above. `final` is the mean difference of the final best cost, `curve` that of "
@@ -347,8 +347,9 @@ def notebooks(trials: int) -> dict[str, list]:
         new_code_cell(
             f"{IMPORTS}\n"
             "import pandas as pd\n\n"
+            "from mbmf.analysis import claims, results_table, setting_differences\n"
             "from mbmf.config import preset_settings\n"
-            "from mbmf.experiments import PAPER, setting_differences\n\n"
+            "from mbmf.paper import PAPER\n\n"
             "p = notebook.check(\n    trials=trials, seed=seed, compare=compare, version=version, "
             "jobs=jobs\n)\n"
             "labels = {\n"
@@ -382,7 +383,7 @@ def notebooks(trials: int) -> dict[str, list]:
             "        print(f\"{name}: {notebook.describe(frame[frame['task'] == task])}\")"
         ),
         new_markdown_cell(
-            "Per configuration (`mbmf.experiments.setting_differences`): `base` and `other` "
+            "Per configuration (`mbmf.analysis.setting_differences`): `base` and `other` "
             "are the mean final best cost with the paper's settings and with the preset, "
             "`final` the mean over seeds of the per-seed difference (preset minus paper) and "
             "`final_se` its standard error, `curve` and `curve_se` the same for the best cost "
@@ -403,10 +404,10 @@ def notebooks(trials: int) -> dict[str, list]:
         ),
         new_code_cell(
             "for task in PAPER:\n"
-            '    table = plots.results_table(frames[p["compare"]], task)\n'
+            '    table = results_table(frames[p["compare"]], task)\n'
             '    print(f"{task}:")\n'
             '    print(table[["label", "ours", "n", "paper"]].to_string(index=False))\n'
-            '    for claim in plots.claims(frames[p["compare"]], task):\n'
+            '    for claim in claims(frames[p["compare"]], task):\n'
             '        verdict = "holds" if claim.holds else "does NOT hold"\n'
             '        print(f"  {claim.claim}: {verdict} ({claim.evidence})")'
         ),

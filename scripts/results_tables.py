@@ -6,11 +6,11 @@
 
 For each configuration: the final best cost (mean ± std over the seeds) in ``--version``
 and in ``--against``, and in ``--version`` the paired difference against MB and against
-random search (mean ± SE over the seeds, :func:`mbmf.experiments.paired_differences`); then
+random search (mean ± SE over the seeds, :func:`mbmf.analysis.paired_differences`); then
 the compute of the stored trials (sum of their ``compute_seconds``). Nothing is computed:
 every trial must be stored (a partial set is read on the seeds it has complete, ``mbmf
 status`` says which). ``--markdown`` prints one Markdown table per task instead, with the
-paper's Table 1 or 2 beside (:data:`mbmf.plots.PAPER_TABLES`), as in the README.
+paper's Table 1 or 2 beside (:data:`mbmf.paper.PAPER_TABLES`), as in the README.
 """
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ import argparse
 
 import mbmf
 from mbmf import notebook
+from mbmf.analysis import paired_differences
 from mbmf.config import preset_settings
-from mbmf.experiments import PAPER, paired_differences
-from mbmf.plots import PAPER_TABLES
+from mbmf.paper import PAPER, PAPER_TABLES
 from mbmf.results import ResultStore
 
 
@@ -78,7 +78,7 @@ def main() -> None:
         mine, theirs = notebook.final_costs(frame), notebook.final_costs(other)
         vs_mb = paired_differences(frame, reference="MB").set_index("label")
         vs_random = paired_differences(frame, reference="Random").set_index("label")
-        # As mbmf.experiments.compute_seconds: MB+MF's replayed MB iterations not counted.
+        # As mbmf.sweep.compute_seconds: MB+MF's replayed MB iterations not counted.
         own = frame[(frame["method"] != "mb+mf") | (frame["iteration"] > frame["K"])]
         total += float(own[["t_model", "t_surface", "t_acquisition", "t_rollout"]].sum().sum())
         if a.markdown:

@@ -3,7 +3,7 @@
     python scripts/short_run.py --task point-mass --trials 5 --iterations 10 --jobs 2
 
 Runs MF, MB, MB+MF(K) and MBMF(F) for seeds 0 .. trials-1 (joblib processes, one BLAS thread
-each) and prints a table. Not the paper-scale sweep (see the experiments module for that).
+each) and prints a table. Not the paper-scale sweep (see mbmf.sweep and mbmf.paper for that).
 """
 
 from __future__ import annotations

@@ -20,8 +20,9 @@ import argparse
 import time
 
 from mbmf.config import preset_settings
-from mbmf.experiments import paper_configs, reference_configs, run_sweep
+from mbmf.paper import paper_configs, reference_configs
 from mbmf.results import ResultStore
+from mbmf.sweep import run_sweep
 
 
 def main() -> None:

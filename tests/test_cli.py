@@ -17,11 +17,12 @@ import numpy as np
 import pytest
 
 import mbmf
-import mbmf.experiments as experiments
+import mbmf.paper as paper
+import mbmf.sweep as sweep
 from mbmf.cli import main
 from mbmf.config import Config
-from mbmf.experiments import PaperSet
-from mbmf.loop import TrialResult
+from mbmf.loop import TrialResult, run_trial
+from mbmf.paper import PaperSet
 from mbmf.results import ResultStore
 from mbmf.task import make_task
 
@@ -262,7 +263,7 @@ def test_run_with_a_preset_takes_explicit_options_over_it(tmp_path, capsys):
     assert "direct_maxfun=40" in out  # the tiny trial is not of the fast paper set
     # A trial of the fast paper set is counted there, not listed among the others.
     from mbmf.config import PRESETS
-    from mbmf.experiments import paper_configs
+    from mbmf.paper import paper_configs
 
     store = ResultStore(results)
     trial = as_trial_of(store.load(cfg), paper_configs("arm-push", trials=1, **PRESETS["fast"])[0])
@@ -275,8 +276,8 @@ def test_run_with_a_preset_takes_explicit_options_over_it(tmp_path, capsys):
 
 def test_status_counts_paper_trials(tmp_path, capsys, monkeypatch):
     store = ResultStore(tmp_path)
-    cfg = experiments.paper_configs("point-mass", trials=1)[0]  # MF seed 0
-    tiny = experiments.run_trial(Config(**{**cfg.to_dict(), **dict(iterations=2)}))
+    cfg = paper.paper_configs("point-mass", trials=1)[0]  # MF seed 0
+    tiny = run_trial(Config(**{**cfg.to_dict(), **dict(iterations=2)}))
     fake = as_trial_of(tiny, cfg)  # stored under the paper configuration
     store.save(fake)
     assert main(["status", "--results", str(tmp_path)]) == 0
@@ -305,30 +306,28 @@ def test_status_counts_paper_trials(tmp_path, capsys, monkeypatch):
 
 
 def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypatch):
-    # Once this version's set is the one the notebooks show (mbmf.notebook.SHOWN_VERSION),
+    # Once this version's set is the one the notebooks show (mbmf.paper.SHOWN_VERSION),
     # reproduce computes what is missing of it. A miniature paper set, so that the whole
     # command runs in seconds.
-    monkeypatch.setattr("mbmf.notebook.SHOWN_VERSION", mbmf.__version__)
+    monkeypatch.setattr("mbmf.paper.SHOWN_VERSION", mbmf.__version__)
     tiny = dict(n_init=2, n_particles=4, direct_maxfun=40, gp_max_points=50, gp_restarts=0)
-    real_configs, real_optimal = experiments.paper_configs, experiments.optimal_policy
-    real_reference = experiments.reference_configs
+    real_configs, real_optimal = paper.paper_configs, paper.optimal_policy
+    real_reference = paper.reference_configs
+    monkeypatch.setattr(paper, "PAPER", {"point-mass": PaperSet(iterations=2, K=(1,), F=(1,))})
     monkeypatch.setattr(
-        experiments, "PAPER", {"point-mass": PaperSet(iterations=2, K=(1,), F=(1,))}
-    )
-    monkeypatch.setattr(
-        experiments,
+        paper,
         "paper_configs",
         lambda task, trials=1, **preset: real_configs(
             task, 1, surface_restarts=0, **{**preset, **tiny}
         ),
     )
     monkeypatch.setattr(
-        experiments,
+        paper,
         "reference_configs",
         lambda task, trials=1, **preset: real_reference(task, 1, **{**preset, **tiny}),
     )
     monkeypatch.setattr(
-        experiments,
+        paper,
         "optimal_policy",
         lambda task, store: real_optimal(task, budget=20, store=store),
     )
@@ -448,7 +447,7 @@ def test_status_of_another_version_and_of_this_one(tmp_path, capsys):
     results = tmp_path / "results"
     assert main(["status", "--results", str(results)]) == 0
     out = capsys.readouterr().out
-    from mbmf.notebook import SHOWN_VERSION
+    from mbmf.paper import SHOWN_VERSION
 
     assert f"(result set of mbmf {mbmf.__version__}, this version)" in out
     if SHOWN_VERSION == mbmf.__version__:
@@ -583,19 +582,19 @@ def test_malformed_scheduler_address_fails_at_once(tmp_path, capsys):
     assert err.startswith("mbmf: error: --scheduler: 'garbage' is not a dask scheduler address")
     assert "Exception ignored" not in err and "Traceback" not in err
     assert files_under(results) == []
-    with pytest.raises(experiments.SchedulerError, match="positive finite"):
-        experiments.connect("tcp://127.0.0.1:1", float("nan"))
+    with pytest.raises(sweep.SchedulerError, match="positive finite"):
+        sweep.connect("tcp://127.0.0.1:1", float("nan"))
 
 
 def test_jobs_are_capped_at_the_number_of_trials(tmp_path, capsys, monkeypatch):
     started = []
 
-    class FakeLoky(experiments._Serial):
+    class FakeLoky(sweep._Serial):
         def __init__(self, jobs):
             started.append(jobs)
             super().__init__(progress=False)
 
-    monkeypatch.setattr(experiments, "_Loky", FakeLoky)
+    monkeypatch.setattr(sweep, "_Loky", FakeLoky)
     assert main(run(["--method", "mf", "--trials", "1", "--jobs", "6"], tmp_path / "r")) == 0
     assert main(run(["--method", "mf", "--trials", "3", "--jobs", "2"], tmp_path / "r")) == 0
     assert started == [1, 2]  # one new trial, then two
@@ -662,7 +661,7 @@ def test_a_method_folder_that_cannot_be_written_is_found_before_computing(
     blocker = results / "point-mass" / "mf"  # a file where the method's folder goes
     blocker.write_text("x")
     computed = []
-    monkeypatch.setattr(experiments, "_execute", lambda *a, **k: computed.append(a))
+    monkeypatch.setattr(sweep, "_execute", lambda *a, **k: computed.append(a))
     assert main(run(["--method", "mf", "--trials", "1"], results)) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"mbmf: error: the results folder {str(blocker)!r} cannot be written")
@@ -767,9 +766,9 @@ def test_a_long_sweep_in_a_notebook_prints_its_estimate_first(tmp_path, capsys, 
     cfg = ResultStore(results).configs()[0]
     order = []
     monkeypatch.setattr(
-        experiments,
+        sweep,
         "_execute",
-        lambda *a, **k: order.append(capsys.readouterr().err) or experiments.run_trial(a[0]),
+        lambda *a, **k: order.append(capsys.readouterr().err) or run_trial(a[0]),
     )
     settings = {
         k: getattr(cfg, k)
@@ -871,7 +870,7 @@ def test_reproduce_keeps_a_study_notebooks_own_preset_and_trials():
     # A notebook that shows another result set than the shown one (presets: 0.1.0's, which
     # holds its fast preset) keeps it when the shown set is reproduced, and follows an
     # explicit other version.
-    from mbmf.notebook import FIGURES, SHOWN_VERSION
+    from mbmf.paper import FIGURES, SHOWN_VERSION
 
     assert FIGURES["presets"]["version"] != SHOWN_VERSION
     shown = {"trials": 30, "jobs": 2, "version": SHOWN_VERSION}
@@ -957,7 +956,7 @@ def test_verify_reruns_stored_trials_and_reports_them(tmp_path, capsys):
     stored = [store.load(c) for c in store.configs()]
 
     def perturbed(config):
-        trial = experiments.run_trial(config)
+        trial = run_trial(config)
         last = trial.records[-1]
         trial.records[-1] = dataclasses.replace(last, best_cost=last.best_cost + 1.5)
         return trial
@@ -1040,7 +1039,7 @@ def test_a_bad_optimal_policy_file_is_named(tmp_path, capsys, content, reason):
 
     results = tmp_path / "results"
     store = ResultStore(results)
-    good = experiments.optimal_policy("point-mass", budget=20, store=store)
+    good = paper.optimal_policy("point-mass", budget=20, store=store)
     (path,) = (results / "optimal").glob("*.json")
     if content == "COST_STRING":
         doc = json.loads(path.read_text())
@@ -1050,7 +1049,7 @@ def test_a_bad_optimal_policy_file_is_named(tmp_path, capsys, content, reason):
     assert main(["status", "--results", str(results)]) == 1
     out = capsys.readouterr().out
     assert f"optimal/{path.name}: {reason}" in out or reason in out
-    again = experiments.optimal_policy("point-mass", budget=20, store=store)
+    again = paper.optimal_policy("point-mass", budget=20, store=store)
     assert again.cost == good.cost
     assert (path.parent / (path.name + ".corrupt")).read_text() == content
 

@@ -18,23 +18,19 @@ import numpy as np
 import pytest
 from conftest import TINY
 
-import mbmf.experiments as experiments
-from mbmf.config import Config, ConfigError
-from mbmf.experiments import (
-    PAPER,
-    SchedulerError,
-    SweepError,
+import mbmf.sweep as sweep
+from mbmf.analysis import (
     model_bias,
-    optimal_policy,
     paired_curves,
     paired_differences,
-    paper_configs,
-    run_sweep,
     setting_differences,
     summary_table,
 )
+from mbmf.config import Config, ConfigError
 from mbmf.loop import run_trial
+from mbmf.paper import PAPER, optimal_policy, paper_configs
 from mbmf.results import ResultStore, comparable
+from mbmf.sweep import SchedulerError, SweepError, run_sweep
 
 
 def tiny(method: str, seed: int = 0, **kw) -> Config:
@@ -62,16 +58,16 @@ def reference(tmp_path_factory):
     return run_sweep(CONFIGS, store, progress=False), store
 
 
-_EXECUTE = experiments._execute
+_EXECUTE = sweep._execute
 
 
 class Counter:
-    """Wraps experiments._execute: counts calls, optionally interrupts after ``stop``."""
+    """Wraps sweep._execute: counts calls, optionally interrupts after ``stop``."""
 
     def __init__(self, monkeypatch, stop: int | None = None) -> None:
         self.calls: list[Config] = []
         self.stop = stop
-        monkeypatch.setattr(experiments, "_execute", self)
+        monkeypatch.setattr(sweep, "_execute", self)
 
     def __call__(self, config, prefix, progress=False):
         if self.stop is not None and len(self.calls) == self.stop:
@@ -222,7 +218,7 @@ SWEEP_SCRIPT = textwrap.dedent(
     """
     import sys
     from mbmf.config import Config
-    from mbmf.experiments import run_sweep
+    from mbmf.sweep import run_sweep
     from mbmf.results import ResultStore, comparable
     tiny = dict(iterations=2, n_init=2, n_particles=4, direct_maxfun=40, gp_max_points=50,
                 gp_restarts=0, surface_restarts=0)
@@ -263,7 +259,7 @@ def test_failed_trial_is_reported_after_the_others_are_stored(tmp_path, monkeypa
             raise RuntimeError("every rollout diverged")
         return _EXECUTE(config, prefix, progress)
 
-    monkeypatch.setattr(experiments, "_execute", flaky)
+    monkeypatch.setattr(sweep, "_execute", flaky)
     store = ResultStore(tmp_path)
     with pytest.raises(SweepError, match="every rollout diverged") as info:
         run_sweep(CONFIGS, store, progress=False)
@@ -450,7 +446,7 @@ def test_compute_seconds_and_projection(reference, tmp_path):
     by_label = {r.config.label: r for r in results}
     mbmf_trial = by_label["MBMF (F=1)"]
     total = sum(r.t_model + r.t_surface + r.t_acquisition + r.t_rollout for r in mbmf_trial.records)
-    assert experiments.compute_seconds(mbmf_trial) == pytest.approx(total)
+    assert sweep.compute_seconds(mbmf_trial) == pytest.approx(total)
     assert total > 0
     # MB+MF(K) counts only what it computed after the replayed MB prefix.
     mixed = by_label["MB+MF (K=1)"]
@@ -459,13 +455,13 @@ def test_compute_seconds_and_projection(reference, tmp_path):
         for r in mixed.records
         if r.iteration > 1
     )
-    assert experiments.compute_seconds(mixed) == pytest.approx(own)
+    assert sweep.compute_seconds(mixed) == pytest.approx(own)
     wanted = [*CONFIGS, tiny("mf", 2), tiny("mf", 3)]
-    table = experiments.compute_projection(store, wanted).set_index("label")
+    table = sweep.compute_projection(store, wanted).set_index("label")
     assert table.loc["MF", "stored"] == 2 and table.loc["MF", "missing"] == 2
-    per_mf = np.mean([experiments.compute_seconds(r) for r in results if r.config.method == "mf"])
+    per_mf = np.mean([sweep.compute_seconds(r) for r in results if r.config.method == "mf"])
     assert table.loc["MF", "seconds_per_trial"] == pytest.approx(per_mf)
     assert table.loc["MF", "projected_seconds"] == pytest.approx(2 * per_mf)
     assert table.loc["MB", "projected_seconds"] == 0.0
-    empty = experiments.compute_projection(ResultStore(tmp_path), [tiny("mf", 0)])
+    empty = sweep.compute_projection(ResultStore(tmp_path), [tiny("mf", 0)])
     assert empty["missing"].tolist() == [1] and np.isnan(empty["seconds_per_trial"][0])

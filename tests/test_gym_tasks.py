@@ -260,8 +260,8 @@ def test_run_task_takes_a_preset_and_lets_fields_win(reacher):
 
 
 def test_run_sweep_runs_a_registered_custom_model_under_its_own_key_and_resumes(reacher, tmp_path):
-    from mbmf.experiments import run_sweep
     from mbmf.models import register_model
+    from mbmf.sweep import run_sweep
 
     calls = []
 

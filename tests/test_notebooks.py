@@ -19,6 +19,7 @@ import pytest
 import mbmf
 from mbmf import notebook
 from mbmf.config import PRESETS, Config
+from mbmf.paper import SHOWN_VERSION
 from mbmf.paths import ROOT, notebooks_dir
 from mbmf.results import ResultStore
 
@@ -123,7 +124,7 @@ def test_figure_name():
     assert notebook.figure_name("fig3", {"task": "arm-push", "F": 10, "K": 15}) == "fig3-F10"
     assert notebook.figure_name("fig6", {"Fs": (2, 8), "seed": 0}) == "fig6-Fs2_8"
     assert notebook.figure_name("table1", {"preset": "fast", "seed": 0}) == "table1-presetfast"
-    shown = {"version": notebook.SHOWN_VERSION, "F": 1}
+    shown = {"version": SHOWN_VERSION, "F": 1}
     assert notebook.figure_name("fig3", shown) == "fig3"
     assert notebook.figure_name("fig3", {**shown, "version": "9.9.9"}) == "fig3-version9.9.9"
     assert notebook.check(preset="fast") == {"preset": "fast"}
@@ -184,8 +185,8 @@ def test_results_read_a_released_set_and_never_compute_into_it(tmp_path):
     with the settings that version gave the preset; a trial missing from it is an error
     that says how to get this version's set, and nothing is computed or stored."""
     from mbmf.config import preset_settings
-    from mbmf.experiments import OtherVersionError
     from mbmf.loop import run_trial
+    from mbmf.sweep import OtherVersionError
 
     old = ResultStore(tmp_path, version="0.1.0")
     settings = {**preset_settings("paper", "0.1.0"), **TINY_NB}
@@ -359,7 +360,7 @@ def test_notebook_computes_a_setting_that_is_not_stored(tmp_path, monkeypatch):
     assert sorted(c.label for c in stored) == ["MB", "MB+MF (K=1)", "MBMF (F=1)", "MF", "Random"]
     assert all(c.iterations == 2 for c in stored)
     # The version is named only when it is not the one the committed notebooks show.
-    other = mbmf.__version__ != notebook.SHOWN_VERSION
+    other = mbmf.__version__ != SHOWN_VERSION
     name = "fig1-trials1-iterations2-F1-K1" + (f"-version{mbmf.__version__}" if other else "")
     assert (tmp_path / "figures" / f"{name}.png").is_file()
     assert (tmp_path / "figures" / f"{name}.pdf").is_file()

@@ -10,7 +10,7 @@ from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
-from mbmf import plots
+from mbmf import analysis, paper, plots
 from mbmf.config import Config
 from mbmf.envs import point_mass as pm
 from mbmf.envs.arm_push import REFERENCE_THETA as ARM_THETA
@@ -86,14 +86,14 @@ def _exact(mean: float, std: float, n: int = 30) -> np.ndarray:
 
 
 def _paper_finals(task: str, **changes: tuple[float, float]) -> dict[str, np.ndarray]:
-    rows = {**plots.PAPER_TABLES[task].rows, **changes}
+    rows = {**paper.PAPER_TABLES[task].rows, **changes}
     return {label: _exact(m, s) for label, (m, s) in rows.items()}
 
 
 # ------------------------------------------------------------------ learning curves
 def test_learning_curves_lines_and_bands_match_the_std():
     rng = np.random.default_rng(0)
-    labels = plots.FIGURE_LABELS["fig1"]
+    labels = paper.FIGURE_LABELS["fig1"]
     trials = _random_trials(rng, labels)
     frame = results_frame(trials)
     fig = plots.learning_curves(frame, labels, title="Fig. 1")
@@ -120,7 +120,7 @@ def test_learning_curves_lines_and_bands_match_the_std():
 
 def test_sweep_curves_without_bands_and_default_order():
     rng = np.random.default_rng(1)
-    labels = plots.sweep_labels("arm-push", "F")
+    labels = paper.sweep_labels("arm-push", "F")
     assert labels == ["MF", "MB", "MBMF (F=1)", "MBMF (F=5)", "MBMF (F=10)"]
     frame = results_frame(_random_trials(rng, labels[::-1], task="arm-push"))
     fig = plots.learning_curves(frame, band=False)
@@ -208,8 +208,8 @@ def test_results_table_matches_pandas():
     frame = results_frame(_random_trials(rng, labels, seeds=4, task="arm-push"))
     final = frame.groupby("key").tail(1).groupby("label")["best_cost"]
     direct = final.agg(["mean", "std", "count"])
-    table = plots.results_table(frame, "arm-push", decimals=None)
-    assert list(table["label"]) == list(plots.PAPER_TABLES["arm-push"].rows)
+    table = analysis.results_table(frame, "arm-push", decimals=None)
+    assert list(table["label"]) == list(paper.PAPER_TABLES["arm-push"].rows)
     ours = table.set_index("label")
     for label in labels:
         assert ours.at[label, "mean"] == pytest.approx(direct.at[label, "mean"], rel=1e-12)
@@ -218,7 +218,7 @@ def test_results_table_matches_pandas():
         assert ours.at[label, "iterations"] == 25
     assert ours.at["MB+MF (K=5)", "n"] == 0 and np.isnan(ours.at["MB+MF (K=5)", "mean"])
     assert ours.at["MB", "paper_mean"] == 49.54 and ours.at["MB", "paper"] == "49.54 ± 12.13"
-    rounded = plots.results_table(frame, "arm-push").set_index("label")
+    rounded = analysis.results_table(frame, "arm-push").set_index("label")
     assert rounded.at["MF", "mean"] == round(direct.at["MF", "mean"], 2)
     m, s = direct.at["MF", "mean"], direct.at["MF", "std"]
     assert rounded.at["MF", "ours"] == f"{m:.2f} ± {s:.2f}"
@@ -226,11 +226,11 @@ def test_results_table_matches_pandas():
 
 # ------------------------------------------------------------------ claims
 def _verdicts(frame: pd.DataFrame, task: str) -> dict[str, bool]:
-    return {c.claim: c.holds for c in plots.claims(frame, task)}
+    return {c.claim: c.holds for c in analysis.claims(frame, task)}
 
 
 def test_claims_hold_on_the_papers_numbers():
-    pm_claims = plots.claims(
+    pm_claims = analysis.claims(
         _final_costs_frame("point-mass", _paper_finals("point-mass")), "point-mass"
     )
     assert [c.holds for c in pm_claims] == [True] * 5
@@ -282,7 +282,7 @@ def test_at_least_as_good_means_within_one_standard_error():
 
 def test_claims_without_the_needed_configurations_do_not_hold():
     frame = _final_costs_frame("arm-push", {"MF": _exact(50, 5, 3), "MB": _exact(40, 5, 3)})
-    out = plots.claims(frame, "arm-push")
+    out = analysis.claims(frame, "arm-push")
     assert out[0].holds is True
     assert [c.holds for c in out[1:]] == [False] * 4
     assert all(c.evidence.startswith("no results") for c in out[1:])

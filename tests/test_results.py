@@ -383,7 +383,7 @@ def test_malformed_stored_trial_is_unreadable_with_its_path(change, two_trials, 
 
 
 def test_sweep_recomputes_a_malformed_trial_and_keeps_the_file_aside(two_trials, tmp_path, caplog):
-    from mbmf.experiments import run_sweep
+    from mbmf.sweep import run_sweep
 
     store = ResultStore(tmp_path)
     bad, good = two_trials
@@ -391,7 +391,7 @@ def test_sweep_recomputes_a_malformed_trial_and_keeps_the_file_aside(two_trials,
     path = store.save(bad)
     _corrupt(store, bad, "truncated")
     data = path.read_bytes()
-    caplog.set_level("WARNING", logger="mbmf.experiments")
+    caplog.set_level("WARNING", logger="mbmf.sweep")
     results = run_sweep([bad.config, good.config], store, progress=False)
     assert comparable(results[0]) == comparable(bad) and comparable(results[1]) == comparable(good)
     assert str(path) in caplog.text and "n_records is 1" in caplog.text
@@ -452,8 +452,8 @@ def test_stale_temporary_files_are_listed(two_trials, tmp_path):
 def test_a_malformed_trial_is_never_stored(two_trials, tmp_path, monkeypatch):
     from dataclasses import replace
 
-    import mbmf.experiments as experiments
-    from mbmf.experiments import SweepError, run_sweep
+    import mbmf.sweep as sweep
+    from mbmf.sweep import SweepError, run_sweep
 
     store = ResultStore(tmp_path)
     good, other = two_trials
@@ -470,7 +470,7 @@ def test_a_malformed_trial_is_never_stored(two_trials, tmp_path, monkeypatch):
     assert "records.theta[2] must be a list of the 8 policy parameters" in message
     assert not path.exists() and not list(path.parent.glob(".tmp-*"))
     # In a sweep: that trial fails (named), the others are stored, nothing stored is lost.
-    monkeypatch.setattr(experiments, "_execute", lambda config, prefix, progress=False: bad)
+    monkeypatch.setattr(sweep, "_execute", lambda config, prefix, progress=False: bad)
     with pytest.raises(SweepError, match="not stored as .*records.theta"):
         run_sweep([good.config, other.config], store, progress=False)
     assert not path.exists() and kept.read_bytes() == data

@@ -26,10 +26,9 @@ from conftest import TINY
 
 import mbmf
 from mbmf.config import Config, preset_settings
-from mbmf.experiments import paper_configs
 from mbmf.loop import run_trial
-from mbmf.notebook import SHOWN_VERSION
 from mbmf.numerics import first_decision, same_numerics
+from mbmf.paper import SHOWN_VERSION, paper_configs
 from mbmf.results import ResultStore, comparable
 
 VERSIONS = sorted({"0.1.0", SHOWN_VERSION, mbmf.__version__})
@@ -55,7 +54,7 @@ def test_the_shown_paper_sets_are_complete(version):
     code: the paper set of ``SHOWN_VERSION`` (Tables 1-2 and random search; the figure and
     table notebooks) and 0.1.0's (which ``presets`` reads beside its fast preset): no key
     changed with the defaults."""
-    from mbmf.experiments import reference_configs
+    from mbmf.paper import reference_configs
 
     store = ResultStore(version=version)
     settings = preset_settings("paper", version)
