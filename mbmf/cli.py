@@ -36,14 +36,14 @@ import argparse
 import logging
 import math
 import os
-import shutil
 import signal
 import sys
 from collections.abc import Sequence
 from dataclasses import MISSING, fields
-from pathlib import Path
 
 import numpy as np
+
+from mbmf.paths import display_path
 
 __all__ = ["add_field_options", "build_parser", "main"]
 
@@ -481,11 +481,13 @@ def _run(args) -> int:
             client.close()
     cfg = configs[0]
     finals = np.array([r.final_cost for r in results])
-    print(f"stored {len(results)} trials ({n_before} new) in {_display(store.path(cfg).parent)}")
+    print(
+        f"stored {len(results)} trials ({n_before} new) in {display_path(store.path(cfg).parent)}"
+    )
     if prefixes:  # an MB+MF trial's missing MB prefix is computed first, and stored too
         print(
             f"stored {len(prefixes)} MB trial(s) too, the prefix of MB+MF (K={cfg.K}) "
-            f"(new), in {_display(store.path(prefixes[0]).parent)}"
+            f"(new), in {display_path(store.path(prefixes[0]).parent)}"
         )
     std = f"{np.std(finals, ddof=1):.2f}" if len(finals) > 1 else "nan"
     print(
@@ -584,7 +586,9 @@ def _status(args) -> int:
     stored = store.configs()
     current = store.version == mbmf.__version__
     which = "this version" if current else f"read only; this is mbmf {mbmf.__version__}"
-    print(f"results folder: {_display(store.root)} (result set of mbmf {store.version}, {which})")
+    print(
+        f"results folder: {display_path(store.root)} (result set of mbmf {store.version}, {which})"
+    )
     if store.version != SHOWN_VERSION:
         until = " until this version's is complete" if current else ""
         print(
@@ -672,12 +676,12 @@ def _status(args) -> int:
     if outdated:
         print(f"{len(outdated)} stored file(s) ignored as outdated:")
         for s in outdated[:10]:
-            print(f"  {_display(s.path)}: {s.reason}")
+            print(f"  {display_path(s.path)}: {s.reason}")
     corrupt = store.corrupt_files()
     if corrupt:
         print(
             f"\n{len(corrupt)} unreadable file(s) set aside earlier as *.corrupt (not loaded), "
-            f"e.g. {_display(corrupt[0])}"
+            f"e.g. {display_path(corrupt[0])}"
         )
     leftovers = store.stale_temporaries()
     if leftovers:
@@ -686,7 +690,7 @@ def _status(args) -> int:
             "(never read; they can be deleted):"
         )
         for p in leftovers[:10]:
-            print(f"  {_display(p)}")
+            print(f"  {display_path(p)}")
     unreadable = [s for s in stale if s.reason == "unreadable"]
     if unreadable:
         print(
@@ -694,7 +698,7 @@ def _status(args) -> int:
             "(mbmf run / reproduce recompute them, keeping each file as *.corrupt):"
         )
         for s in unreadable:
-            print(f"  {_display(s.path)}: {s.detail}")
+            print(f"  {display_path(s.path)}: {s.detail}")
         sys.stdout.flush()
         print(
             f"mbmf: warning: {len(unreadable)} unreadable stored trial file(s), listed above",
@@ -754,11 +758,9 @@ def _reproduce(args) -> int:
         paper_configs,
         reference_configs,
     )
-    from mbmf.paths import notebooks_dir
 
     if args.version is None:
         args.version = SHOWN_VERSION
-    shown = args.version == SHOWN_VERSION
     _check_parallel(args)
     if args.no_sweep and args.no_notebooks:
         raise _UsageError("--no-sweep and --no-notebooks together leave nothing to do")
@@ -790,209 +792,21 @@ def _reproduce(args) -> int:
             print(f"optimal policy of {task} (true-system search): J = {opt.cost:.4f}")
     if args.no_notebooks:
         return 0
-    notebooks = sorted(notebooks_dir().glob("*.ipynb")) if notebooks_dir().is_dir() else []
-    if not notebooks:
-        print(f"no notebooks in {_display(notebooks_dir())} yet; nothing more to run")
-        return 0
+    from mbmf.reproduce import run_notebooks
+
     # After the sweep every notebook shows the paper's 30 trials per configuration; what a
     # notebook still has to compute runs on --jobs processes.
-    if args.preset != "paper":
-        # Another preset reproduces the figures and tables that take a preset; the rest
-        # (the comparison of presets) belongs to the paper's settings.
-        import papermill
-
-        def takes_preset(nb: Path) -> bool:
-            try:
-                return "preset" in papermill.inspect_notebook(str(nb))
-            except Exception:  # noqa: BLE001  (unreadable: run it, so that it is reported)
-                return True
-
-        kept = [nb for nb in notebooks if takes_preset(nb)]
-        skipped = sorted(nb.name for nb in notebooks if nb not in kept)
-        if skipped:
-            print(
-                f"not run at the {args.preset} preset (no preset parameter): {', '.join(skipped)}"
-            )
-        notebooks = kept
-    wanted = {"jobs": args.jobs} if args.no_sweep else {"trials": PAPER_TRIALS, "jobs": args.jobs}
-    wanted["preset"] = args.preset
-    wanted["version"] = store.version
-    out = args.out
-    if out is None and not (shown and args.preset == "paper"):
-        out = "reproduce-" + "-".join(
-            ([] if shown else [store.version]) + ([] if args.preset == "paper" else [args.preset])
-        )
-    if out is not None:
-        Path(out).mkdir(parents=True, exist_ok=True)
-    failed = []
-    for path in notebooks:
-        dest = path if out is None else Path(out) / path.name
-        these = _notebook_parameters(path.stem, wanted)
-        try:
-            _run_notebook(path, these, store.root, progress=not args.no_progress, dest=dest)
-        except Exception as err:  # noqa: BLE001  (report every failing notebook)
-            print(f"mbmf: error: {path.name} failed: {type(err).__name__}: {err}", file=sys.stderr)
-            failed.append(path.name)
+    failed = run_notebooks(
+        store,
+        preset=args.preset,
+        jobs=args.jobs,
+        trials=None if args.no_sweep else PAPER_TRIALS,
+        out=args.out,
+        progress=not args.no_progress,
+    )
     if failed:
         print(
             f"mbmf: error: {len(failed)} notebook(s) failed: {', '.join(failed)}", file=sys.stderr
         )
         return 1
     return 0
-
-
-def _notebook_parameters(stem: str, wanted: dict) -> dict:
-    """The parameters ``mbmf reproduce`` gives notebook ``stem``: ``wanted``, except that a
-    study of ours with its own settings in :data:`mbmf.paper.FIGURES` (one that names its
-    number of trials, e.g. ``bias``: the revised preset on 3 design seeds) keeps its own
-    trials, preset and result set, whatever those of the paper set; and a notebook that
-    shows another result set than :data:`mbmf.paper.SHOWN_VERSION` (``presets``: 0.1.0's,
-    which holds its fast preset) keeps it when the shown set is reproduced."""
-    from mbmf.paper import FIGURES, SHOWN_VERSION
-
-    these = dict(wanted)
-    study = FIGURES.get(stem, {})
-    if "trials" in study:
-        for name in ("trials", "preset", "version"):
-            if name in these and name in study:
-                these[name] = study[name]
-    own = study.get("version", SHOWN_VERSION)
-    if these.get("version") == SHOWN_VERSION and own != SHOWN_VERSION:
-        these["version"] = own
-    return these
-
-
-def _run_notebook(
-    path: Path, wanted: dict, results: Path, progress: bool, dest: Path | None = None
-) -> None:
-    """Execute a notebook with papermill in its folder and replace it (or write ``dest``)
-    when it succeeds.
-
-    The parameters in ``wanted`` that the notebook declares are set in its ``parameters``
-    cell (so the notebook keeps its cells, and reads as run); its kernel reads and writes
-    the results folder ``results`` (``MBMF_RESULTS``). The executed copy is written next to
-    it and moved over it only on success (a failed run leaves the notebook as it was),
-    without papermill's metadata (timestamps, machine paths), and with the notebook's own
-    values of :data:`RUN_ONLY` (``jobs``: how fast, not what it shows), so that
-    ``mbmf reproduce --jobs 2`` leaves a committed notebook unmodified.
-    """
-    import nbformat
-    import papermill
-
-    declared = papermill.inspect_notebook(str(path))
-    parameters = {k: v for k, v in wanted.items() if k in declared}
-    shown = "".join(f" {k}={v}" for k, v in parameters.items())
-    print(f"running {_display(path)}{shown}", flush=True)
-    tmp = path.with_name(f".{path.stem}.running.ipynb")
-    original = nbformat.read(path, as_version=4)
-    nb = nbformat.read(path, as_version=4)
-    set_parameters(nb, parameters)
-    nbformat.write(nb, tmp)
-    previous = os.environ.get("MBMF_RESULTS")
-    os.environ["MBMF_RESULTS"] = str(Path(results).resolve())  # inherited by the kernel
-    try:
-        papermill.execute_notebook(
-            str(tmp), str(tmp), cwd=str(path.parent), progress_bar=progress, **_kernel_options()
-        )
-        nb = nbformat.read(tmp, as_version=4)
-        strip_run_metadata(nb)
-        restore_parameters(nb, original, RUN_ONLY)
-        nbformat.write(nb, tmp)
-        if dest is None or Path(dest).resolve() == path.resolve():
-            os.replace(tmp, path)
-        else:
-            shutil.move(tmp, dest)  # --out may be on another file system
-    finally:
-        if previous is None:
-            os.environ.pop("MBMF_RESULTS", None)
-        else:
-            os.environ["MBMF_RESULTS"] = previous
-        tmp.unlink(missing_ok=True)
-
-
-RUN_ONLY = ("jobs",)
-"""Notebook parameters that change how a notebook runs, not what it shows (the trials are
-the same however many processes compute them): ``mbmf reproduce`` sets them for the run and
-writes the executed notebook back with the notebook's own values."""
-
-
-def _kernel_options() -> dict:
-    """papermill options that encrypt the connection to the kernel (CurveZMQ, where pyzmq
-    and jupyter_client support it): over plain TCP ipykernel warns at every start. The
-    kernel runs on this machine either way; without that support nothing changes."""
-    import zmq
-    from jupyter_client.manager import KernelManager
-    from traitlets.config import Config
-
-    if not zmq.has("curve") or not KernelManager.class_traits().get("transport_encryption"):
-        return {}
-    return {"config": Config({"KernelManager": {"transport_encryption": "auto"}})}
-
-
-def _parameter_lines(nb) -> list[tuple[str | None, str]]:
-    """``(name, line)`` of each line of the notebook's cell tagged ``parameters`` (``name``
-    is what a ``name = ...`` line sets, else ``None``); ``[]`` without such a cell."""
-    import re
-
-    for cell in nb.cells:
-        if "parameters" in cell.metadata.get("tags", []):
-            out = []
-            for line in cell.source.splitlines():
-                m = re.match(r"^(\w+)\s*=", line)
-                out.append((m.group(1) if m else None, line))
-            return out
-    return []
-
-
-def _set_parameter_lines(nb, lines: dict[str, str]) -> None:
-    """Replace the ``name = ...`` lines of the ``parameters`` cell by ``lines[name]``."""
-    for cell in nb.cells:
-        if "parameters" in cell.metadata.get("tags", []):
-            cell.source = "\n".join(
-                lines.get(name, line) if name else line for name, line in _parameter_lines(nb)
-            )
-            return
-
-
-def set_parameters(nb, values: dict) -> None:
-    """Set ``name = value`` lines of the notebook's cell tagged ``parameters``."""
-    _set_parameter_lines(nb, {name: f"{name} = {value!r}" for name, value in values.items()})
-
-
-def restore_parameters(nb, original, names: Sequence[str]) -> None:
-    """Give the ``parameters`` cell of ``nb`` the lines of ``original``'s that set ``names``."""
-    _set_parameter_lines(nb, {n: line for n, line in _parameter_lines(original) if n in names})
-
-
-def strip_run_metadata(nb) -> None:
-    """Remove what makes an executed notebook differ between runs and machines but is not
-    output: papermill's metadata (paths, timestamps, durations) and cell execution times;
-    and join consecutive pieces of one output stream (where the kernel's buffer happened to
-    be flushed depends on timing, not on what was printed)."""
-    nb.metadata.pop("papermill", None)
-    for cell in nb.cells:
-        cell.metadata.pop("papermill", None)
-        cell.metadata.pop("execution", None)
-        outputs = cell.get("outputs")
-        if not outputs:
-            continue
-        joined = []
-        for out in outputs:
-            prev = joined[-1] if joined else None
-            if (
-                prev is not None
-                and out.get("output_type") == prev.get("output_type") == "stream"
-                and out.get("name") == prev.get("name")
-            ):
-                prev["text"] = "".join(prev["text"]) + "".join(out["text"])
-            else:
-                joined.append(out)
-        cell["outputs"] = joined
-
-
-def _display(path: Path) -> str:
-    """A path relative to the current folder when below it (no absolute machine paths)."""
-    try:
-        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
-    except ValueError:
-        return str(path)

@@ -10,7 +10,15 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["ROOT", "PACKAGE", "ASSETS", "notebooks_dir", "figures_dir", "results_dir"]
+__all__ = [
+    "ROOT",
+    "PACKAGE",
+    "ASSETS",
+    "display_path",
+    "notebooks_dir",
+    "figures_dir",
+    "results_dir",
+]
 
 PACKAGE = Path(__file__).resolve().parent
 """The ``mbmf`` package folder."""
@@ -57,3 +65,11 @@ def _from_environment(name: str, default: Path) -> Path:
     if not value.strip():
         raise ValueError(f"{name} is set but empty; unset it (default {default}) or name a folder")
     return Path(value)
+
+
+def display_path(path: Path) -> str:
+    """A path relative to the current folder when below it (no absolute machine paths)."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)

@@ -856,17 +856,17 @@ def test_sigterm_shuts_the_worker_processes_down(tmp_path):
 def test_reproduce_keeps_a_study_notebooks_own_preset_and_trials():
     # The bias study runs at the revised preset on 3 design seeds: reproducing the paper set
     # (preset "paper", 30 trials) must not re-run it at the paper's settings.
-    from mbmf.cli import _notebook_parameters
+    from mbmf.reproduce import notebook_parameters
 
     wanted = {"trials": 30, "jobs": 2, "preset": "paper", "version": mbmf.__version__}
-    assert _notebook_parameters("bias", wanted) == {
+    assert notebook_parameters("bias", wanted) == {
         "trials": 3,
         "jobs": 2,
         "preset": "revised",
         "version": "0.1.0",
     }
-    assert _notebook_parameters("fig1", wanted) == wanted
-    assert _notebook_parameters("bias", {"jobs": 2}) == {"jobs": 2}  # --no-sweep: its own
+    assert notebook_parameters("fig1", wanted) == wanted
+    assert notebook_parameters("bias", {"jobs": 2}) == {"jobs": 2}  # --no-sweep: its own
     # A notebook that shows another result set than the shown one (presets: 0.1.0's, which
     # holds its fast preset) keeps it when the shown set is reproduced, and follows an
     # explicit other version.
@@ -874,17 +874,17 @@ def test_reproduce_keeps_a_study_notebooks_own_preset_and_trials():
 
     assert FIGURES["presets"]["version"] != SHOWN_VERSION
     shown = {"trials": 30, "jobs": 2, "version": SHOWN_VERSION}
-    assert _notebook_parameters("presets", shown) == {**shown, "version": "0.1.0"}
+    assert notebook_parameters("presets", shown) == {**shown, "version": "0.1.0"}
     other = {**shown, "version": "9.9.9"}
-    assert _notebook_parameters("presets", other) == other
-    assert _notebook_parameters("fig1", shown) == shown
+    assert notebook_parameters("presets", other) == other
+    assert notebook_parameters("fig1", shown) == shown
 
 
 def test_run_notebook_leaves_jobs_as_committed_and_the_kernel_quiet(tmp_path, capfd):
     """``mbmf reproduce --jobs 2`` runs a notebook with ``jobs = 2`` but writes it back with
     its own ``jobs = 1`` (so the committed notebooks stay unmodified), and the kernel's
     connection is encrypted (no "running over TCP without encryption" warning)."""
-    from mbmf.cli import _run_notebook
+    from mbmf.reproduce import run_notebook
 
     nb = nbformat.v4.new_notebook()
     params = nbformat.v4.new_code_cell("trials = 30\njobs = 1")
@@ -897,7 +897,7 @@ def test_run_notebook_leaves_jobs_as_committed_and_the_kernel_quiet(tmp_path, ca
     }
     path = tmp_path / "tiny.ipynb"
     nbformat.write(nb, path)
-    _run_notebook(path, {"trials": 30, "jobs": 2}, tmp_path / "results", progress=False)
+    run_notebook(path, {"trials": 30, "jobs": 2}, tmp_path / "results", progress=False)
     done = nbformat.read(path, as_version=4)
     assert done.cells[0].source == "trials = 30\njobs = 1"
     assert done.cells[1].outputs[0]["text"] == "ran with 4 half-jobs\n"  # it ran with 2
@@ -909,7 +909,7 @@ def test_strip_run_metadata_joins_the_pieces_of_one_stream():
     """Where the kernel flushed its buffer depends on timing: the committed text must not."""
     import nbformat
 
-    from mbmf.cli import strip_run_metadata
+    from mbmf.reproduce import strip_run_metadata
 
     cell = nbformat.v4.new_code_cell("print(1); print(2)")
     cell.outputs = [
