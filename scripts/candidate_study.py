@@ -59,7 +59,32 @@ def _text(settings: dict) -> str:
     return " ".join(f"{k}={v}" for k, v in settings.items()) or "the defaults"
 
 
-def report(store: ResultStore, tasks, seeds: range, baseline: dict, candidate: dict) -> str:
+class Pooled:
+    """The trials of several package versions read as one store (the first that holds a
+    trial wins): a study continued under a version whose code computes the same trials
+    (0.3.0's code with 0.2.0's settings re-runs 0.2.0's trials bit for bit)."""
+
+    def __init__(self, versions: list[str]) -> None:
+        self.stores = [ResultStore(version=v) for v in versions]
+        self.version = " and ".join(versions)
+
+    def load(self, cfg: Config):
+        for store in self.stores:
+            result = store.load(cfg)
+            if result is not None:
+                return result
+        return None
+
+    def pair(self, baseline: Config, candidate: Config):
+        """Both trials of a pair from one store (``(None, None)`` if no store has both)."""
+        for store in self.stores:
+            d, c = store.load(baseline), store.load(candidate)
+            if d is not None and c is not None:
+                return d, c
+        return None, None
+
+
+def report(store: Pooled, tasks, seeds: range, baseline: dict, candidate: dict) -> str:
     """The paired table of every stored pair."""
     lines = [
         f"mbmf {store.version} trials: baseline ({_text(baseline)}) against the candidate "
@@ -73,8 +98,9 @@ def report(store: ResultStore, tasks, seeds: range, baseline: dict, candidate: d
         for i in range(len(TRIALS)):
             d_cost, c_cost, d_sec, c_sec = [], [], [], []
             for seed in seeds:
-                d = store.load(configs(task, seed, baseline)[i])
-                c = store.load(configs(task, seed, candidate)[i])
+                d, c = store.pair(
+                    configs(task, seed, baseline)[i], configs(task, seed, candidate)[i]
+                )
                 if d is None or c is None:
                     continue
                 d_cost.append(d.final_cost)
@@ -98,7 +124,7 @@ def report(store: ResultStore, tasks, seeds: range, baseline: dict, candidate: d
     return "\n".join(lines)
 
 
-def mc_error_table(store: ResultStore, tasks, seeds: range, baseline: dict, candidate: dict) -> str:
+def mc_error_table(store: Pooled, tasks, seeds: range, baseline: dict, candidate: dict) -> str:
     """Median Monte-Carlo standard error of ``J_L`` and median model error ``|J_L - J|`` at
     the proposals of the stored trials (MB and MBMF together), per task and side."""
     lines = [
@@ -149,7 +175,13 @@ def main() -> None:
         metavar="FIELD=VALUE",
         help=f"default: version {BASELINE_VERSION}'s defaults",
     )
-    p.add_argument("--version", default=None, help="package version of the trials (default: this)")
+    p.add_argument(
+        "--version",
+        nargs="+",
+        default=None,
+        help="package version(s) of the trials (default: this); several are pooled "
+        "(--report-only), each pair from one version",
+    )
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--report-only", action="store_true", help="report what is stored")
     a = p.parse_args()
@@ -162,9 +194,12 @@ def main() -> None:
         baseline = preset_settings("paper", BASELINE_VERSION)
     tasks = a.task or ["point-mass", "arm-push"]
     seeds = range(*a.seeds)
-    version = a.version or mbmf.__version__
+    versions = a.version or [mbmf.__version__]
+    version = versions[0]
     store = ResultStore(version=version)
     if not a.report_only:
+        if len(versions) > 1:
+            p.error("several versions are pooled only with --report-only")
         if version != mbmf.__version__:
             p.error(
                 f"mbmf {version} trials are read only (--report-only): this is {mbmf.__version__}"
@@ -187,8 +222,9 @@ def main() -> None:
                 f"({(time.perf_counter() - t0) / 60:.1f} min)",
                 flush=True,
             )
-    print(report(store, tasks, seeds, baseline, candidate))
-    print(mc_error_table(store, tasks, seeds, baseline, candidate))
+    pooled = Pooled(versions)
+    print(report(pooled, tasks, seeds, baseline, candidate))
+    print(mc_error_table(pooled, tasks, seeds, baseline, candidate))
 
 
 if __name__ == "__main__":
