@@ -62,7 +62,7 @@ class AskTell:
     Args:
         path: the study file: created at the first tell, resumed from if it exists (it
             must be a study of the same configuration).
-        task: the task (its ``name`` is registered, as :func:`mbmf.loop.run_task` does),
+        task: the task (its ``name`` is registered, as :func:`mbmf.sweep.run_task` does),
             or the name of a registered one.
         method: ``"mf"``, ``"mb"``, ``"mb+mf"``, ``"mbmf"`` or ``"random"``.
         preset: start from the settings of :data:`mbmf.config.PRESETS` (``fields`` win).

@@ -51,7 +51,7 @@ from threadpoolctl import threadpool_info, threadpool_limits
 
 import mbmf
 from mbmf.config import Config, preset_settings
-from mbmf.loop import dynamics_model, run_trial
+from mbmf.loop import run_trial
 from mbmf.model_cost import ModelCost, draw_common_noise, reference_model_cost
 from mbmf.models import GPDynamics
 from mbmf.models.gp import PREDICT_STAGES, GPPredictor, floor_log_kernel, zero_tiny
@@ -442,8 +442,8 @@ class _UnzeroedGPDynamics(GPDynamics):
 
 
 def _unzeroed_model(cfg: Config) -> GPDynamics:
-    """The trials' dynamics model (:func:`mbmf.loop.dynamics_model`) without the zeroing."""
-    return dynamics_model(cfg, _UnzeroedGPDynamics)
+    """The trials' dynamics model (:meth:`GPDynamics.from_config`) without the zeroing."""
+    return _UnzeroedGPDynamics.from_config(cfg)
 
 
 def bench_scaling(

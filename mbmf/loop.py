@@ -33,17 +33,16 @@ from threadpoolctl import threadpool_limits
 
 from mbmf.acquisition import propose
 from mbmf.config import Config
+from mbmf.fingerprint import fingerprint
 from mbmf.model_cost import ModelCost, draw_common_noise
-from mbmf.models import DynamicsModel, GPDynamics
+from mbmf.models import DynamicsModel
 from mbmf.policy_search import search
 from mbmf.surface import ResponseSurface
 from mbmf.task import (
     SimulationDivergedError,
     Task,
     make_task,
-    register_task,
     rollout,
-    task_names,
 )
 from mbmf.types import Transitions
 
@@ -51,10 +50,8 @@ __all__ = [
     "IterationRecord",
     "TrialResult",
     "TrialState",
-    "dynamics_model",
     "first_model_cost",
     "run_trial",
-    "run_task",
 ]
 
 log = logging.getLogger(__name__)
@@ -179,8 +176,6 @@ def run_trial(
     Returns:
         The :class:`TrialResult` with one record per execution.
     """
-    from mbmf.numerics import fingerprint
-
     args = (config, task, rng, prefix, model_factory, progress, batched)
     if blas_threads is None:
         result = _run_trial(*args)
@@ -219,25 +214,6 @@ def first_model_cost(config: Config, thetas: np.ndarray, *, task: Task | None = 
         model = make_model(config)
         model.fit(Transitions.concatenate(D1), streams(_MODEL, 0))
         return np.asarray(ModelCost(task, model, noise)(np.atleast_2d(thetas)), float)
-
-
-def dynamics_model(cfg: Config, cls: type[GPDynamics] = GPDynamics) -> GPDynamics:
-    """The trials' dynamics model for ``cfg`` (the default ``model_factory``): one GP per
-    state dimension (Section 6.2) with the configuration's data bound, restarts, inducing
-    inputs, fit, refit starts (``gp_refit``), prior mean (``gp_mean``) and the fit's stop
-    and screening of starts (``gp_stop``, ``gp_screen``, ``gp_restart_growth``); ``cls`` a subclass
-    of :class:`GPDynamics` to build instead."""
-    return cls(
-        max_points=cfg.gp_max_points,
-        restarts=cfg.gp_restarts,
-        inducing=cfg.gp_inducing or None,
-        fit_backend=cfg.gp_fit,
-        refit=cfg.gp_refit,
-        mean=cfg.gp_mean,
-        stop=cfg.gp_stop,
-        screen=cfg.gp_screen,
-        restart_growth=cfg.gp_restart_growth / 100.0,
-    )
 
 
 def _run_trial(config, task, rng, prefix, model_factory, progress, batched) -> TrialResult:
@@ -433,59 +409,21 @@ class TrialState:
 
     def _propose(self, it: int) -> _Asked:
         """Lines 7-8 of iteration ``it`` (or the baseline's proposal)."""
-        config, task, streams, J_L = self.config, self.task, self.streams, self.J_L
-        lo, hi = task.theta_low, task.theta_high
+        config, J_L = self.config, self.J_L
         phase = SCHEDULES[config.method].phase(it, config)
         n_before = J_L.n_evaluations if J_L is not None else 0
-        starts = _best_thetas(self.D2_theta, self.D2_cost, _N_STARTS)
-        surface = None
-        fit, acquire = _Clock(), _Clock()
-        if phase == "random":
-            # Random search (the tables' reference): a fresh theta ~ N(0, I) in the box.
-            theta_new = task.sample_theta(streams(_RANDOM, it), 1)[0]
-        elif phase == "mb":
-            # MB: the policy that minimises the model-based cost: DIRECT, then a local
-            # polish (also from the best policies seen); polish=0: DIRECT alone.
+        surface, fit, acquire = None, _Clock(), _Clock()
+        if phase == "random":  # the tables' reference: a fresh theta ~ N(0, I) in the box
+            theta_new = self.task.sample_theta(self.streams(_RANDOM, it), 1)[0]
+        elif phase == "mb":  # MB: theta' = argmin J_L
             with acquire:
-                theta_new = search(
-                    J_L,
-                    lo,
-                    hi,
-                    config.direct_maxfun,
-                    config.polish,
-                    starts=starts,
-                    batch=self.batched,
-                    rng=streams(_POLISH, it),
-                ).x
+                theta_new = self._minimise_model_cost(it)
         else:
-            # Line 7: the response surface on D2, prior mean J_L (MBMF) or constant (MF).
-            with fit:
-                distribution = phase == "mbmf" and config.prior == "distribution"
-                surface = ResponseSurface(
-                    lo,
-                    hi,
-                    prior=J_L if phase == "mbmf" else None,
-                    restarts=config.surface_restarts,
-                    lengthscale_prior=bool(config.surface_lengthscale_prior),
-                    bounds=config.surface_bounds,
-                    warp=config.surface_warp,
-                    prior_particles=J_L.particles if distribution else None,
-                )
-                surface.fit(
-                    np.stack(self.D2_theta), _penalised(self.D2_cost), streams(_SURFACE, it)
-                )
-            # Line 8: theta' = argmin of the acquisition (maximum expected improvement).
-            with acquire:
-                theta_new, _ = propose(
-                    surface,
-                    config.direct_maxfun,
-                    batch=self.batched,
-                    acquisition=config.acquisition,
-                    polish=config.polish,
-                    starts=starts,
-                    rng=streams(_POLISH, it),
-                )
-        theta_new = np.clip(theta_new, lo, hi)
+            with fit:  # line 7: the surface on D2, prior mean J_L (MBMF) or a constant (MF)
+                surface = self._fit_surface(phase, it)
+            with acquire:  # line 8: theta' = argmax of the acquisition (expected improvement)
+                theta_new = self._maximise_acquisition(surface, it)
+        theta_new = np.clip(theta_new, self.task.theta_low, self.task.theta_high)
         asked = _Asked(theta_new, it, phase, t_surface=fit.seconds, t_acquisition=acquire.seconds)
         if J_L is not None and phase != "bo":
             jl, jl_se = J_L.evaluate(theta_new)
@@ -494,6 +432,55 @@ class TrialState:
             asked.n_jl = J_L.n_evaluations - n_before
         asked.surface = surface
         return asked
+
+    def _minimise_model_cost(self, it: int) -> np.ndarray:
+        """MB's proposal: DIRECT on ``J_L``, then a local polish (also from the best policies
+        seen; ``polish=0``: DIRECT alone)."""
+        config, task = self.config, self.task
+        return search(
+            self.J_L,
+            task.theta_low,
+            task.theta_high,
+            config.direct_maxfun,
+            config.polish,
+            starts=_best_thetas(self.D2_theta, self.D2_cost, _N_STARTS),
+            batch=self.batched,
+            rng=self.streams(_POLISH, it),
+        ).x
+
+    def _fit_surface(self, phase: str, it: int) -> ResponseSurface:
+        """Line 7: the response surface on ``D2`` (diverged runs penalised), prior mean
+        ``J_L`` for MBMF (and the particles' covariance for the distribution prior)."""
+        config, J_L = self.config, self.J_L
+        surface = ResponseSurface(
+            self.task.theta_low,
+            self.task.theta_high,
+            prior=J_L if phase == "mbmf" else None,
+            restarts=config.surface_restarts,
+            lengthscale_prior=bool(config.surface_lengthscale_prior),
+            bounds=config.surface_bounds,
+            warp=config.surface_warp,
+            prior_particles=J_L.particles
+            if phase == "mbmf" and config.prior == "distribution"
+            else None,
+        )
+        y = _penalised(self.D2_cost)
+        surface.fit(np.stack(self.D2_theta), y, self.streams(_SURFACE, it))
+        return surface
+
+    def _maximise_acquisition(self, surface: ResponseSurface, it: int) -> np.ndarray:
+        """Line 8: DIRECT on the acquisition, then a local polish."""
+        config = self.config
+        theta, _ = propose(
+            surface,
+            config.direct_maxfun,
+            batch=self.batched,
+            acquisition=config.acquisition,
+            polish=config.polish,
+            starts=_best_thetas(self.D2_theta, self.D2_cost, _N_STARTS),
+            rng=self.streams(_POLISH, it),
+        )
+        return theta
 
     # ---------------------------------------------------------------- tell
     def tell(
@@ -661,77 +648,6 @@ class TrialState:
         self.task = make_task(self.config.task)
         if self.J_L is not None:
             self.J_L.task = self.task
-
-
-def run_task(
-    task: Task,
-    method: str = "mbmf",
-    *,
-    preset: str | None = None,
-    model: str | Callable[[Config], DynamicsModel] | None = None,
-    model_name: str | None = None,
-    store=None,
-    progress: bool = False,
-    **fields,
-) -> TrialResult:
-    """Run one trial on a user's own :class:`~mbmf.task.Task` (registered under its name).
-
-    Args:
-        task: the task (e.g. :meth:`Task.from_env`); its ``name`` identifies it in the store.
-        method: ``"mf"``, ``"mb"``, ``"mb+mf"``, ``"mbmf"`` or ``"random"``.
-        preset: start from the settings of :data:`mbmf.config.PRESETS` (``fields`` win).
-        model: the dynamics model ``f_L`` (Remark 2): a registered name
-            (:func:`mbmf.models.model_names`) or a factory ``factory(config) ->
-            DynamicsModel``, registered under ``model_name`` (required then: the name is the
-            model's part of the store key, so its trials never collide with the GP's).
-        model_name: see ``model``.
-        store: a :class:`~mbmf.results.ResultStore` or a folder: a trial stored there is
-            loaded instead of run, and a trial run is stored (an interrupted study resumes).
-            MB+MF takes its first ``K`` iterations from the stored MB trial if there is one.
-        progress: a progress bar over the iterations.
-        **fields: any other :class:`~mbmf.config.Config` field (``F``, ``iterations``,
-            ``seed``, ...).
-
-    The registrations of the task (and of a model factory) live in this process: for
-    parallel sweeps (joblib, dask), register them in a module the workers import
-    (:func:`mbmf.task.register_task`, :func:`mbmf.models.register_model`).
-
-    Example::
-
-        task = mbmf.Task.from_env("Reacher-v5", horizon=50, cost=my_cost)
-        result = run_task(task, method="mbmf", F=5, iterations=20, seed=0, store="my-results")
-    """
-    from mbmf.config import preset_settings
-    from mbmf.models.registry import register_model
-    from mbmf.results import ResultStore
-
-    if task.name in task_names() and make_task(task.name) is not task:
-        log.warning("run_task: task name %r replaces a registered task", task.name)
-    register_task(task.name, lambda: task)
-    settings = {**(preset_settings(preset) if preset is not None else {}), **fields}
-    if callable(model):
-        if not model_name:
-            raise ValueError(
-                "run_task: a model factory needs model_name= (it names the model in the "
-                "store key, so its trials never collide with those of another model)"
-            )
-        register_model(model_name, model)
-        settings["model"] = model_name
-    elif model is not None:
-        if model_name is not None and model_name != model:
-            raise ValueError("run_task: give model_name only with a model factory")
-        settings["model"] = model
-    config = Config(task=task.name, method=method, **settings)
-    if store is None:
-        return run_trial(config, task=task, progress=progress)
-    from mbmf.sweep import SweepError, run_sweep
-
-    store = store if isinstance(store, ResultStore) else ResultStore(store)
-    try:  # the sweep's store logic: load, MB prefix first (stored), store at once
-        (result,) = run_sweep([config], store, jobs=1, progress=progress)
-    except SweepError as err:
-        raise err.failures[0][1] from None  # the trial's own error, not the sweep's summary
-    return result
 
 
 # ---------------------------------------------------------------------- helpers

@@ -24,9 +24,12 @@ import pandas as pd
 
 from mbmf.config import Config, ConfigError
 from mbmf.loop import TrialResult, run_trial
+from mbmf.models.base import DynamicsModel
 from mbmf.results import CorruptResultError, ResultStore, ResultStoreError
+from mbmf.task import Task, make_task, register_task, task_names
 
 __all__ = [
+    "run_task",
     "LONG_SWEEP_SECONDS",
     "OtherVersionError",
     "SchedulerError",
@@ -555,3 +558,71 @@ def compute_projection(store: ResultStore, configs: Iterable[Config]) -> pd.Data
             }
         )
     return pd.DataFrame(out)
+
+
+def run_task(
+    task: Task,
+    method: str = "mbmf",
+    *,
+    preset: str | None = None,
+    model: str | Callable[[Config], DynamicsModel] | None = None,
+    model_name: str | None = None,
+    store=None,
+    progress: bool = False,
+    **fields,
+) -> TrialResult:
+    """Run one trial on a user's own :class:`~mbmf.task.Task` (registered under its name).
+
+    Args:
+        task: the task (e.g. :meth:`Task.from_env`); its ``name`` identifies it in the store.
+        method: ``"mf"``, ``"mb"``, ``"mb+mf"``, ``"mbmf"`` or ``"random"``.
+        preset: start from the settings of :data:`mbmf.config.PRESETS` (``fields`` win).
+        model: the dynamics model ``f_L`` (Remark 2): a registered name
+            (:func:`mbmf.models.model_names`) or a factory ``factory(config) ->
+            DynamicsModel``, registered under ``model_name`` (required then: the name is the
+            model's part of the store key, so its trials never collide with the GP's).
+        model_name: see ``model``.
+        store: a :class:`~mbmf.results.ResultStore` or a folder: a trial stored there is
+            loaded instead of run, and a trial run is stored (an interrupted study resumes).
+            MB+MF takes its first ``K`` iterations from the stored MB trial if there is one.
+        progress: a progress bar over the iterations.
+        **fields: any other :class:`~mbmf.config.Config` field (``F``, ``iterations``,
+            ``seed``, ...).
+
+    The registrations of the task (and of a model factory) live in this process: for
+    parallel sweeps (joblib, dask), register them in a module the workers import
+    (:func:`mbmf.task.register_task`, :func:`mbmf.models.register_model`).
+
+    Example::
+
+        task = mbmf.Task.from_env("Reacher-v5", horizon=50, cost=my_cost)
+        result = run_task(task, method="mbmf", F=5, iterations=20, seed=0, store="my-results")
+    """
+    from mbmf.config import preset_settings
+    from mbmf.models.registry import register_model
+
+    if task.name in task_names() and make_task(task.name) is not task:
+        log.warning("run_task: task name %r replaces a registered task", task.name)
+    register_task(task.name, lambda: task)
+    settings = {**(preset_settings(preset) if preset is not None else {}), **fields}
+    if callable(model):
+        if not model_name:
+            raise ValueError(
+                "run_task: a model factory needs model_name= (it names the model in the "
+                "store key, so its trials never collide with those of another model)"
+            )
+        register_model(model_name, model)
+        settings["model"] = model_name
+    elif model is not None:
+        if model_name is not None and model_name != model:
+            raise ValueError("run_task: give model_name only with a model factory")
+        settings["model"] = model
+    config = Config(task=task.name, method=method, **settings)
+    if store is None:
+        return run_trial(config, task=task, progress=progress)
+    store = store if isinstance(store, ResultStore) else ResultStore(store)
+    try:  # the sweep's store logic: load, MB prefix first (stored), store at once
+        (result,) = run_sweep([config], store, jobs=1, progress=progress)
+    except SweepError as err:
+        raise err.failures[0][1] from None  # the trial's own error, not the sweep's summary
+    return result

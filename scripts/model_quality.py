@@ -13,7 +13,7 @@ For design seeds (100-129 only; the paper's reporting seeds 0-29 are refused) it
 
 Models are spec strings (:func:`parse_spec`): ``no-change`` and ``linear`` (baselines, as
 :class:`~mbmf.models.base.DynamicsModel` objects so that ``J_L`` is computed for them too),
-and GP specs built through ``mbmf.loop.dynamics_model(Config(task=..., **fields))`` so that
+and GP specs built through ``GPDynamics.from_config(Config(task=..., **fields))`` so that
 every Config field works once merged, e.g. ``sparse100`` (gp_inducing=100), ``exact``
 (gp_inducing=0, gp_max_points=1000), ``exact250`` (exact on a farthest-point subset of 250),
 ``sparse100-linear`` (gp_mean="linear"), ``sparse100-best`` (gp_refit="best"),
@@ -181,11 +181,11 @@ def _model_state(model) -> str:
 
 def unsupported_reason(spec: ModelSpec, task: str) -> str | None:
     """Why the installed code cannot build ``spec`` (None if it can): a field missing from
-    :class:`Config` or rejected by it, or one that ``dynamics_model`` builds the same model
+    :class:`Config` or rejected by it, or one that ``GPDynamics.from_config`` builds the same model
     for as with the field's default (not wired in yet)."""
     if spec.baseline:
         return None
-    from mbmf.loop import dynamics_model
+    from mbmf.models import GPDynamics
 
     known = {f.name: f.default for f in dataclasses.fields(Config)}
     for name, _value in spec.fields:
@@ -199,9 +199,9 @@ def unsupported_reason(spec: ModelSpec, task: str) -> str | None:
         if value == known[name] or name == "gp_fit" and cfg.gp_inducing == 0:
             continue  # default, or a fit backend that exact GPs do not use
         base = cfg.replace(**{name: known[name]})
-        if _model_state(dynamics_model(cfg)) == _model_state(dynamics_model(base)):
+        if _model_state(GPDynamics.from_config(cfg)) == _model_state(GPDynamics.from_config(base)):
             return (
-                f"Config has {name}={value!r} but mbmf.loop.dynamics_model builds the same "
+                f"Config has {name}={value!r} but GPDynamics.from_config builds the same "
                 "model as with its default (the field is not wired in yet)"
             )
     return None
@@ -210,9 +210,9 @@ def unsupported_reason(spec: ModelSpec, task: str) -> str | None:
 def build_model(spec: ModelSpec, task: str):
     if spec.baseline:
         return BASELINES[spec.baseline]()
-    from mbmf.loop import dynamics_model
+    from mbmf.models import GPDynamics
 
-    return dynamics_model(Config(task=task, **dict(spec.fields)))
+    return GPDynamics.from_config(Config(task=task, **dict(spec.fields)))
 
 
 # ------------------------------------------------------------------- contact labels

@@ -46,7 +46,7 @@ import numpy as np  # noqa: E402
 import mbmf.models.gp as G  # noqa: E402
 import mbmf.models.vfe as V  # noqa: E402
 from mbmf.config import Config, preset_settings  # noqa: E402
-from mbmf.loop import dynamics_model  # noqa: E402
+from mbmf.models import GPDynamics  # noqa: E402
 from mbmf.results import ResultStore  # noqa: E402
 from mbmf.task import make_task, rollout  # noqa: E402
 from mbmf.types import Transitions  # noqa: E402
@@ -149,7 +149,7 @@ def study(task_name: str, seeds: range, counter: Counter) -> list[dict]:
         for k in SNAPSHOTS[task_name]:
             if k >= len(parts):
                 continue
-            prev = dynamics_model(base_cfg)
+            prev = GPDynamics.from_config(base_cfg)
             prev.fit(Transitions.concatenate(parts[: k - 1]), np.random.default_rng([seed, k, 0]))
             data, held = Transitions.concatenate(parts[:k]), parts[k]
             for name, change in VARIANTS.items():
@@ -172,7 +172,7 @@ def chain_study(task_name: str, seeds: range, counter: Counter) -> list[dict]:
         parts = [rollout(task, th, seed=seed).transitions() for th in thetas]
         for name, change in CHAIN_VARIANTS.items():
             cfg = Config(task=task_name, method="mb", iterations=ITERATIONS[task_name], **change)
-            model = dynamics_model(cfg)
+            model = GPDynamics.from_config(cfg)
             for k in range(3, len(parts)):
                 data = Transitions.concatenate(parts[:k])
                 row = timed_fit(model, data, parts[k], np.random.default_rng([seed, k]), counter)

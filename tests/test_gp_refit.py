@@ -17,7 +17,6 @@ import pytest
 from conftest import toy_transitions
 
 from mbmf.config import Config
-from mbmf.loop import dynamics_model
 from mbmf.models import GPDynamics
 from mbmf.models import gp as G
 from mbmf.task import make_task, rollout
@@ -198,11 +197,11 @@ def test_linear_mean_recovers_linear_dynamics(inducing, backend):
 
 
 def test_dynamics_model_takes_the_refit_and_mean_from_the_config():
-    model = dynamics_model(Config(gp_refit="best", gp_mean="linear"))
+    model = GPDynamics.from_config(Config(gp_refit="best", gp_mean="linear"))
     assert model.refit == "best" and model.mean == "linear"
     assert model.bounds == G._BEST_BOUNDS
-    legacy = dynamics_model(Config(gp_refit="warm"))  # the 0.1 default
-    assert dynamics_model(Config()).refit == "best"  # the default since 0.2.0
+    legacy = GPDynamics.from_config(Config(gp_refit="warm"))  # the 0.1 default
+    assert GPDynamics.from_config(Config()).refit == "best"  # the default since 0.2.0
     assert legacy.refit == "warm" and legacy.mean == "zero" and legacy.linear is None
     assert legacy.bounds == (G._VARIANCE_BOUNDS, G._LENGTHSCALE_BOUNDS, G._NOISE_BOUNDS)
     with pytest.raises(ValueError, match="refit must be"):

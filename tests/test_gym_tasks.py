@@ -13,10 +13,10 @@ import pytest
 from conftest import TINY as _TINY
 
 from mbmf.config import Config, preset_settings
-from mbmf.loop import run_task
 from mbmf.model_cost import ModelCost, draw_common_noise
 from mbmf.models import DynamicsModel
 from mbmf.results import ResultStore, comparable
+from mbmf.sweep import run_task
 from mbmf.task import FixedStart, Task, rollout
 
 # Tiny settings: seconds per trial, every part of the loop exercised.

@@ -13,8 +13,9 @@ from conftest import TINY as _TINY
 
 import mbmf
 from mbmf.config import Config, ConfigError
-from mbmf.loop import run_task, run_trial
+from mbmf.loop import run_trial
 from mbmf.models import GPDynamics
+from mbmf.sweep import run_task
 from mbmf.task import SimulationDivergedError, Task, rollout
 
 TINY = dict(_TINY, iterations=3, direct_maxfun=60, gp_max_points=60)

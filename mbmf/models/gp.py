@@ -16,6 +16,7 @@ from __future__ import annotations
 import logging
 import warnings
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import GPy
 import numpy as np
@@ -23,6 +24,9 @@ from scipy.linalg import solve_triangular
 
 from mbmf.models.base import FitInfo
 from mbmf.types import Transitions
+
+if TYPE_CHECKING:
+    from mbmf.config import Config
 
 __all__ = ["GPDynamics", "GPPredictor", "PREDICT_STAGES", "TINY_KERNEL", "farthest_point_subset"]
 
@@ -409,6 +413,25 @@ class GPDynamics:
         self._train: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # numpy fit
         self.z_mean = self.z_std = self.y_mean = self.y_std = None
         self.n_state = 0
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> GPDynamics:
+        """The trials' dynamics model for ``cfg`` (the ``"gp"`` model,
+        :func:`mbmf.models.make_model`): one GP per state dimension (Section 6.2) with the
+        configuration's data bound, restarts, inducing inputs, fit, refit starts
+        (``gp_refit``), prior mean (``gp_mean``) and the fit's stop and screening of starts
+        (``gp_stop``, ``gp_screen``, ``gp_restart_growth``); a subclass builds itself."""
+        return cls(
+            max_points=cfg.gp_max_points,
+            restarts=cfg.gp_restarts,
+            inducing=cfg.gp_inducing or None,
+            fit_backend=cfg.gp_fit,
+            refit=cfg.gp_refit,
+            mean=cfg.gp_mean,
+            stop=cfg.gp_stop,
+            screen=cfg.gp_screen,
+            restart_growth=cfg.gp_restart_growth / 100.0,
+        )
 
     # ------------------------------------------------------------------ fitting
     def fit(self, data: Transitions, rng: np.random.Generator) -> FitInfo:

@@ -77,9 +77,9 @@ def make_model(config: Config) -> DynamicsModel:
 
 
 def _gp(config: Config) -> DynamicsModel:
-    from mbmf.loop import dynamics_model
+    from mbmf.models.gp import GPDynamics
 
-    return dynamics_model(config)
+    return GPDynamics.from_config(config)
 
 
 def _ensure_builtin() -> None:
