@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import argparse
 
+import numpy as np
+
 import mbmf
 from mbmf import notebook
 from mbmf.analysis import paired_differences
@@ -27,6 +29,25 @@ from mbmf.results import ResultStore
 
 def _pm(mean: float, spread: float) -> str:
     return f"{mean:6.2f} ± {spread:5.2f}"
+
+
+def _finals(frame):
+    """Final best cost per label and seed (the last record of each trial)."""
+    last = frame.sort_values("iteration").groupby(["label", "seed"]).tail(1)
+    return last.set_index(["label", "seed"])["best_cost"]
+
+
+def _version_diff(frame, other, lab: str) -> str:
+    """``--version`` - ``--against``, paired by seed: mean ± SE."""
+    d = (_finals(frame) - _finals(other)).loc[lab]
+    return f"{d.mean():+6.2f} ± {d.std(ddof=1) / np.sqrt(len(d)):.2f}"
+
+
+def _compute(frame) -> float:
+    """Seconds of compute of a frame's trials, as :func:`mbmf.sweep.compute_seconds`
+    (MB+MF's replayed MB iterations not counted)."""
+    own = frame[(frame["method"] != "mb+mf") | (frame["iteration"] > frame["K"])]
+    return float(own[["t_model", "t_surface", "t_acquisition", "t_rollout"]].sum().sum())
 
 
 def _markdown(task, labels, a, mine, theirs, vs_mb, vs_random) -> None:
@@ -57,7 +78,7 @@ def main() -> None:
     p.add_argument("--preset", default="paper")
     p.add_argument("--markdown", action="store_true", help="Markdown tables, the paper beside")
     a = p.parse_args()
-    total = 0.0
+    total = total_against = 0.0
     for task, spec in PAPER.items():
         labels = ["MF", "MB", *[f"MB+MF (K={k})" for k in spec.K]]
         labels += [*[f"MBMF (F={f})" for f in spec.F], "Random"]
@@ -78,15 +99,15 @@ def main() -> None:
         mine, theirs = notebook.final_costs(frame), notebook.final_costs(other)
         vs_mb = paired_differences(frame, reference="MB").set_index("label")
         vs_random = paired_differences(frame, reference="Random").set_index("label")
-        # As mbmf.sweep.compute_seconds: MB+MF's replayed MB iterations not counted.
-        own = frame[(frame["method"] != "mb+mf") | (frame["iteration"] > frame["K"])]
-        total += float(own[["t_model", "t_surface", "t_acquisition", "t_rollout"]].sum().sum())
+        total += _compute(frame)
+        total_against += _compute(other)
         if a.markdown:
             _markdown(task, labels, a, mine, theirs, vs_mb, vs_random)
             continue
         print(
             f"\n{task}, seeds 0-{a.trials - 1}, final best cost: {a.version} mean ± std | "
-            f"{a.against} | {a.version} vs MB, paired ± SE | vs Random"
+            f"{a.against} | {a.version} vs MB, paired ± SE | vs Random | "
+            f"{a.version} - {a.against}, paired ± SE"
         )
         for lab in labels:
             cells = [_pm(mine.loc[lab, "mean"], mine.loc[lab, "std"])]
@@ -98,8 +119,12 @@ def main() -> None:
                     )
                 else:
                     cells.append(" " * 13)
+            cells.append(_version_diff(frame, other, lab))
             print(f"  {lab:<13} " + " | ".join(cells))
-    print(f"\ncompute of these trials ({a.version}): {total / 3600:.2f} core-hours")
+    print(
+        f"\ncompute of these trials: {total / 3600:.2f} core-hours ({a.version}), "
+        f"{total_against / 3600:.2f} ({a.against}): {total_against / total:.2f}x"
+    )
 
 
 if __name__ == "__main__":
