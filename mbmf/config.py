@@ -6,6 +6,7 @@ whole configuration is stored with every result (:meth:`Config.to_dict`).
 
 from __future__ import annotations
 
+import functools
 import math
 import numbers
 import re
@@ -545,9 +546,14 @@ def _checked(name: str, kind: type, value):
 def field_types(cls: type | None = None) -> dict[str, type]:
     """Each field of the dataclass ``cls`` (default :class:`Config`) and its type, resolved
     (``bool``, ``int``, ``float`` or ``str``)."""
-    cls = Config if cls is None else cls
+    return dict(_resolved_types(Config if cls is None else cls))
+
+
+@functools.cache
+def _resolved_types(cls: type) -> tuple[tuple[str, type], ...]:
+    """:func:`field_types`, resolved once per class (every ``Config`` checks its fields)."""
     hints = typing.get_type_hints(cls)
-    return {f.name: hints[f.name] for f in fields(cls)}
+    return tuple((f.name, hints[f.name]) for f in fields(cls))
 
 
 def field_docs(cls: type | None = None) -> dict[str, str]:
