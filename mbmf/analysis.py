@@ -6,6 +6,8 @@
 * :func:`paired_differences`, :func:`paired_curves`: every method against a reference on
   the same seeds; :func:`setting_differences`: the same method under two settings.
 * :func:`model_bias`: how far the model-based cost was from the true one.
+* :func:`beyond_table`: MBMF's options beyond the paper (F=auto, the distribution prior)
+  against MB and the best fixed F.
 * :func:`claims`: the paper's claims, checked on our results.
 
 The *frame* arguments are frames of :func:`mbmf.results.results_frame` (or
@@ -30,6 +32,7 @@ from mbmf.results import results_frame
 
 __all__ = [
     "Claim",
+    "beyond_table",
     "claims",
     "curve_stats",
     "final_stats",
@@ -169,6 +172,60 @@ def paired_differences(frame: pd.DataFrame, reference: str = "MB") -> pd.DataFra
     if not rows:
         return pd.DataFrame(columns=columns)
     return _paper_order(pd.DataFrame(rows))[columns].reset_index(drop=True)
+
+
+def beyond_table(frame: pd.DataFrame, task: str | None = None) -> pd.DataFrame:
+    """MBMF's options beyond the paper (``refit="auto"``, ``prior="distribution"``; issue 15)
+    against MB and against the best MBMF with a fixed period, on one task.
+
+    The best fixed ``F`` is the MBMF configuration of the paper's rule (``refit="period"``,
+    ``prior="mean"``) with the lowest mean final best cost in ``frame``. Every label must
+    name one configuration (relabel one that shares its label with another, such as the
+    distribution prior's ``MBMF (F=10)``, before the call).
+
+    Returns:
+        One row per configuration but MB, in the paper's order (MBMF by F, ``F=auto``
+        after them): ``label``, ``n``, ``mean`` (final best cost) and ``se`` (its standard
+        error), ``vs_MB`` and ``vs_MB_se`` (:func:`paired_differences` against MB: the mean
+        over the shared seeds of the difference of the final best cost, and its standard
+        error), ``vs_best_F`` and ``vs_best_F_se`` (the same against the best fixed F; NaN
+        on that row itself), ``refits`` (mean number of iterations after which the
+        dynamics model was refitted, per trial).
+    """
+    frame = one_task(frame, task)
+    table = summary_table(frame)
+    mb = table[table["label"] == "MB"]
+    if len(mb) != 1:
+        raise ValueError("the frame needs exactly one MB configuration")
+    fixed = table[
+        (table["method"] == "mbmf") & (table["refit"] == "period") & (table["prior"] == "mean")
+    ]
+    if fixed.empty:
+        raise ValueError("the frame has no MBMF configuration with a fixed period")
+    best_f = fixed.loc[fixed["mean"].idxmin(), "label"]
+    rows = table[table["label"] != "MB"]
+    vs = {}
+    for ref in ("MB", best_f):
+        d = paired_differences(frame[frame["label"].isin([ref, *rows["label"]])], reference=ref)
+        vs[ref] = dict(zip(d["label"], zip(d["final"], d["final_se"], strict=True), strict=True))
+    last = frame[frame["iteration"] > 0]
+    refits = last.groupby("label", sort=False)["model_refit"].sum()
+    trials = last.groupby("label", sort=False)["key"].nunique()
+    nan = (math.nan, math.nan)
+    out = pd.DataFrame(
+        {
+            "label": rows["label"].to_numpy(),
+            "n": rows["n"].to_numpy(),
+            "mean": rows["mean"].to_numpy(),
+            "se": (rows["std"] / np.sqrt(rows["n"])).to_numpy(),
+            "vs_MB": [vs["MB"].get(lab, nan)[0] for lab in rows["label"]],
+            "vs_MB_se": [vs["MB"].get(lab, nan)[1] for lab in rows["label"]],
+            "vs_best_F": [vs[best_f].get(lab, nan)[0] for lab in rows["label"]],
+            "vs_best_F_se": [vs[best_f].get(lab, nan)[1] for lab in rows["label"]],
+            "refits": [refits[lab] / trials[lab] for lab in rows["label"]],
+        }
+    )
+    return out.reset_index(drop=True)
 
 
 def paired_curves(frame: pd.DataFrame, reference: str = "MB") -> pd.DataFrame:

@@ -19,7 +19,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from mbmf.config import Config, Method
-from mbmf.paper import PAPER
+from mbmf.paper import HEADLINE_F, PAPER
 
 __all__ = [
     "BIAS_F",
@@ -46,7 +46,7 @@ BIAS_MODELS: dict[str, tuple[str, ...]] = {
 """The models of the study per task (``Config.model``): the true simulator, simulators with
 a known bias (the point mass without its cylinders; the arm with the box's mass or friction
 off by a factor of 2) and the learned GP model."""
-BIAS_F = {"point-mass": 10, "arm-push": 1}
+BIAS_F = HEADLINE_F
 """MBMF's period per task: the paper's headline F (Tables 1-2)."""
 BIAS_SEEDS = 100
 """The study runs on the design seeds (100-129), not the paper's seeds."""

@@ -599,7 +599,7 @@ def _status(args) -> int:
         print("the committed notebooks show this result set")
     print(f"stored trials: {len(stored)}")
     paper_keys = set()
-    projected, timed, unknown = 0.0, 0, 0
+    projected, timed, unknown, spent = 0.0, 0, 0, 0.0
     complete_seeds: set[int] | None = None
     for task in PAPER:
         # The 17 configurations of Tables 1-2 and random search, their reference row.
@@ -616,12 +616,17 @@ def _status(args) -> int:
             per = row.seconds_per_trial
             cost = f"{per:7.1f} core-s per trial" if np.isfinite(per) else ""
             print(f"  {row.label:<14} {row.stored:>3}/{want:<3} {mark:<11} {cost}".rstrip())
+            if row.stored and np.isfinite(per):
+                spent += per * row.stored
             if row.missing and np.isfinite(per):
                 projected += row.projected_seconds
                 timed += row.missing
             elif row.missing:
                 unknown += row.missing
     print(f"\nseeds complete on both tasks (every configuration): {_seed_ranges(complete_seeds)}")
+    if spent:
+        amount = f"{spent / 3600:.2f} core-hours" if spent >= 3600 else f"{spent:.1f} core-s"
+        print(f"compute of the stored trials: {amount} (the sum of their compute_seconds)")
     if (timed or unknown) and not current:
         print(
             f"\n{timed + unknown} trials are missing from this released set; mbmf "

@@ -67,6 +67,7 @@ _INTEGERS: dict[str, tuple[int, str]] = {
     "direct_maxfun": (1, "DIRECT evaluations per policy search"),
     "trial": (0, "seed of the trial shown"),
     "panels": (1, "trials shown"),
+    "refit_z": (1, "MBMF (F=auto)'s refit threshold"),
 }
 _LISTS = {"Fs": "F", "Ks": "K", "seeds": "seed"}
 

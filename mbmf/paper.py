@@ -28,6 +28,7 @@ from mbmf.sweep import check_computable
 __all__ = [
     "FIGURES",
     "FIGURE_LABELS",
+    "HEADLINE_F",
     "OPTIMAL_BUDGET",
     "PAPER",
     "PAPER_TABLES",
@@ -36,6 +37,7 @@ __all__ = [
     "OptimalPolicy",
     "PaperSet",
     "PaperTable",
+    "beyond_configs",
     "check_optimal_doc",
     "optimal_policy",
     "paper_configs",
@@ -115,6 +117,39 @@ def reference_configs(
     ]
 
 
+HEADLINE_F: dict[str, int] = {"point-mass": 10, "arm-push": 1}
+"""MBMF's period of the paper's headline figure per task (Fig. 1: F=10 on the point mass;
+Fig. 3: F=1 on the arm)."""
+
+
+def beyond_configs(
+    task: str, trials: int = PAPER_TRIALS, *, seed_start: int = 0, **settings
+) -> list[Config]:
+    """The two options of MBMF beyond the paper (issue 15, ``notebooks/beyond.ipynb``) on
+    ``task``, ``trials`` seeds each, the paper's iterations: MBMF with the automatic refit
+    rule (``refit="auto"``, label ``MBMF (F=auto)``; its threshold is ``Config.refit_z``'s
+    default unless given in ``settings``) and MBMF at the task's headline period
+    (:data:`HEADLINE_F`) with the full cost distribution as the prior
+    (``prior="distribution"``). Their paper-method references are :func:`paper_configs`'
+    rows (MB, MBMF at F = 1, 5, 10).
+    """
+    if task not in PAPER:
+        raise ConfigError(f"task must be one of {', '.join(PAPER)} for the paper set; got {task!r}")
+    if trials < 1:
+        raise ConfigError(f"trials must be at least 1; got {trials}")
+    settings = {"iterations": PAPER[task].iterations, **settings}
+    z = {"refit_z": settings.pop("refit_z")} if "refit_z" in settings else {}
+    variants = [
+        {"refit": "auto", **z},
+        {"F": HEADLINE_F[task], "prior": "distribution"},
+    ]
+    return [
+        Config(task=task, method="mbmf", seed=seed, **v, **settings)
+        for v in variants
+        for seed in range(seed_start, seed_start + trials)
+    ]
+
+
 # ------------------------------------------------------------------ tables and figures
 @dataclass(frozen=True)
 class PaperTable:
@@ -188,13 +223,13 @@ FIGURE_LABELS: dict[str, list[str]] = {
 """The configurations shown in each learning-curve figure of the paper."""
 
 
-SHOWN_VERSION = "0.2.0"
+SHOWN_VERSION = "0.3.0"
 """The result set the committed notebooks show: the newest complete paper set. A new
 version's paper set is computed in blocks of seeds and committed as it goes (``mbmf status``
 shows its progress) while the notebooks show the previous one; once all 30 trials of every
 configuration are stored this becomes the new version and the notebooks are re-executed on
-it. Until then no notebook computes a paper trial. 0.2.0's set was completed in this way
-(the 0.1.0 set stays stored and readable: ``-p version '0.1.0'``)."""
+it. Until then no notebook computes a paper trial. 0.2.0's and 0.3.0's sets were completed in
+this way (the 0.1.0 and 0.2.0 sets stay stored and readable: ``-p version '0.2.0'``)."""
 
 _V = {"version": SHOWN_VERSION, "preset": "paper"}
 
@@ -210,6 +245,7 @@ FIGURES: dict[str, dict] = {
     "table1": {**_V, "task": "point-mass", "iterations": 25, "seed": 0},
     "table2": {**_V, "task": "arm-push", "iterations": 20, "seed": 0},
     "presets": {"version": "0.1.0", "compare": "fast", "seed": 0},
+    "beyond": {**_V, "seed": 0, "refit_z": 3},
     "bias": {
         "version": "0.1.0",
         "preset": "revised",

@@ -64,6 +64,7 @@ from mbmf.task import SimulationDivergedError, Task, make_task, rollout  # noqa:
 
 __all__ = [
     "best_policies",
+    "beyond_figure",
     "filmstrip",
     "filmstrip_figure",
     "final_costs_figure",
@@ -458,6 +459,22 @@ def paired_figure(frame: pd.DataFrame, task: str, *, reference: str = "MB") -> F
     axes[0].set_ylabel(f"best cost so far minus {reference}'s")
     counts = f"{n.min()} to {n.max()}" if n.nunique() > 1 else f"{n.iloc[0]}"
     fig.suptitle(f"{task}: against {reference} on the same seeds ({counts} seeds; mean ± SE)")
+    return fig
+
+
+def beyond_figure(frames: Mapping[str, pd.DataFrame]) -> Figure:
+    """MBMF's options beyond the paper (``notebooks/beyond.ipynb``): per task, the mean
+    learning curves (:func:`learning_curves` without bands) of every configuration of the
+    task's frame, one panel per task.
+
+    Args:
+        frames: ``task -> results frame`` (:func:`mbmf.results.results_frame`), each label
+            naming one configuration.
+    """
+    fig = Figure(figsize=(6.0 * len(frames), 4.2), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(frames)))
+    for ax, (task, frame) in zip(axes, frames.items(), strict=True):
+        learning_curves(one_task(frame, task), ax=ax, title=task, band=False)
     return fig
 
 

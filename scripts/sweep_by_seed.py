@@ -4,6 +4,7 @@ search, their reference row), then of seed 1, ...
     python scripts/sweep_by_seed.py --seeds 2 4 --jobs 2      # a block: seeds 2 and 3
     python scripts/sweep_by_seed.py --task point-mass --seeds 0 30 --jobs 2
     python scripts/sweep_by_seed.py --preset fast --seeds 0 30 --jobs 2   # mbmf.config.PRESETS
+    python scripts/sweep_by_seed.py --set beyond --seeds 0 30 --jobs 2    # issue 15's rows
 
 This is how this version's paper set is computed while the notebooks show the released one
 (README, "Result sets"): run a block of seeds that finishes, commit ``results/``, go on.
@@ -20,7 +21,7 @@ import argparse
 import time
 
 from mbmf.config import preset_settings
-from mbmf.paper import paper_configs, reference_configs
+from mbmf.paper import beyond_configs, paper_configs, reference_configs
 from mbmf.results import ResultStore
 from mbmf.sweep import run_sweep
 
@@ -31,16 +32,31 @@ def main() -> None:
     p.add_argument("--seeds", type=int, nargs=2, default=(0, 30), metavar=("FIRST", "STOP"))
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--preset", default="paper", help="settings preset (mbmf.config.PRESETS)")
+    p.add_argument(
+        "--set",
+        choices=("paper", "beyond"),
+        default="paper",
+        help="paper: Tables 1-2 and random search; beyond: MBMF (F=auto) and the distribution "
+        "prior (mbmf.paper.beyond_configs, issue 15)",
+    )
+    p.add_argument("--refit-z", type=int, help="F=auto's threshold (--set beyond)")
     a = p.parse_args()
     settings = preset_settings(a.preset)
+    if a.refit_z is not None:
+        if a.set != "beyond":
+            p.error("--refit-z is for --set beyond")
+        settings["refit_z"] = a.refit_z
     t0 = time.perf_counter()
     tasks = a.task or ["point-mass", "arm-push"]
     store = ResultStore()
     store.check_writable()
     for seed in range(*a.seeds):
         for task in tasks:
-            configs = paper_configs(task, trials=1, seed_start=seed, **settings)
-            configs += reference_configs(task, trials=1, seed_start=seed, **settings)
+            if a.set == "beyond":
+                configs = beyond_configs(task, trials=1, seed_start=seed, **settings)
+            else:
+                configs = paper_configs(task, trials=1, seed_start=seed, **settings)
+                configs += reference_configs(task, trials=1, seed_start=seed, **settings)
             run_sweep(configs, store, jobs=a.jobs, progress=False)
             wall = time.perf_counter() - t0
             print(

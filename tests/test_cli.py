@@ -284,6 +284,11 @@ def test_status_counts_paper_trials(tmp_path, capsys, monkeypatch):
     out = capsys.readouterr().out
     assert re.search(r"^ +MF +1/30 +missing 29 +[0-9.]+ core-s per trial$", out, re.M)
     assert re.search(r"^ +MB +0/30 +missing 30$", out, re.M)
+    # The compute of what is stored: the one trial's compute_seconds.
+    from mbmf.sweep import compute_seconds
+
+    spent = re.search(r"^compute of the stored trials: ([0-9.]+) core-s \(the sum", out, re.M)
+    assert float(spent.group(1)) == round(compute_seconds(fake), 1) > 0
     assert re.search(
         r"^compute of the 569 missing trials: about [0-9.]+ core-minutes \([0-9.]+ min on \d+ "
         r"cores\) for 29 trial\(s\), from the stored trials of the same configurations; the "

@@ -1,10 +1,10 @@
 """The committed paper-scale results can be recomputed from scratch.
 
-The result sets checked: the released 0.1.0 set (its settings are
-``preset_settings("paper", "0.1.0")``, which this version still computes the same way), the
-set the notebooks show (``SHOWN_VERSION``, released as well: its settings are re-run by this
-version's code) and this version's set, as far as it is stored (it is computed in blocks of
-seeds; its tests skip while none of its trials is).
+The result sets checked: the released ones (``RELEASED``: 0.1.0 and 0.2.0; their settings
+are ``preset_settings("paper", version)``, which this version's code still computes the same
+way), the set the notebooks show (``SHOWN_VERSION``) and this version's set, as far as it is
+stored (a new version's set is computed in blocks of seeds; its tests skip while none of its
+trials is).
 
 Every random number of a trial comes from its seed and BLAS runs on one thread, so a trial
 re-run on the same kind of machine reproduces its stored records exactly (timings aside).
@@ -25,13 +25,13 @@ import pytest
 from conftest import TINY
 
 import mbmf
-from mbmf.config import Config, preset_settings
+from mbmf.config import RELEASED, Config, preset_settings
 from mbmf.loop import run_trial
 from mbmf.numerics import first_decision, same_numerics
 from mbmf.paper import SHOWN_VERSION, paper_configs
 from mbmf.results import ResultStore, comparable
 
-VERSIONS = sorted({"0.1.0", SHOWN_VERSION, mbmf.__version__})
+VERSIONS = sorted({*RELEASED, SHOWN_VERSION, mbmf.__version__})
 
 
 @pytest.fixture(scope="module", params=VERSIONS)
@@ -48,12 +48,13 @@ def _first_stored(store: ResultStore, method: str, preset: str = "paper"):
     return None
 
 
-@pytest.mark.parametrize("version", sorted({"0.1.0", SHOWN_VERSION}))
+@pytest.mark.parametrize("version", sorted({*RELEASED, SHOWN_VERSION}))
 def test_the_shown_paper_sets_are_complete(version):
     """Every trial the committed notebooks show is stored and read under this version's
     code: the paper set of ``SHOWN_VERSION`` (Tables 1-2 and random search; the figure and
-    table notebooks) and 0.1.0's (which ``presets`` reads beside its fast preset): no key
-    changed with the defaults."""
+    table notebooks) and the released ones (0.1.0's, which ``presets`` reads beside its fast
+    preset, and 0.2.0's, which ``-p version '0.2.0'`` shows): no key changed with the
+    defaults."""
     from mbmf.paper import reference_configs
 
     store = ResultStore(version=version)
