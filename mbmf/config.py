@@ -127,6 +127,7 @@ KEYED_IF_CHANGED: dict[str, int | str] = {
     "polish": 0,
     "refit": "period",
     "refit_z": 3,
+    "refit_growth": 0,
     "prior": "mean",
     "gp_stop": "budget",
     "gp_screen": 0,
@@ -399,7 +400,8 @@ class Config:
         """MBMF: when the dynamics model is refitted and ``J_L`` redefined (Algorithm 1, lines
         12-14): ``"period"`` (every ``F`` iterations, the paper) or ``"auto"`` (after an
         iteration where the prior was wrong by more than ``refit_z`` of the errors the response
-        surface expects of it, :meth:`mbmf.surface.ResponseSurface.prior_error`; label
+        surface expects of it, :meth:`mbmf.surface.ResponseSurface.prior_error`, or where the
+        data have grown by ``refit_growth`` percent since the last fit; label
         ``MBMF (F=auto)``, ``F`` unused). Beyond the paper (its Section 7: "systematically
         finding the optimal update frequency").""",
     )
@@ -408,6 +410,15 @@ class Config:
         """MBMF with ``refit="auto"``: the prior's error at the newest policy (in the standard
         deviations the response surface expects of it) above which the model is refitted.
         Provisional: to be chosen on the design seeds (docs/method.md).""",
+    )
+    refit_growth: int = setting(
+        25,
+        """MBMF with ``refit="auto"``: also refit once the dynamics data (transitions) have
+        grown by this many percent since the model was last fitted, however right the prior
+        was (0: only on the prior's error). Without it a model that is right where the
+        search goes but has seen little is never refitted: on design seed 102 of the point
+        mass every rollout stuck at obstacle 0 was predicted as such, and the trial ended
+        there (docs/method.md).""",
     )
     prior: str = setting(
         "mean",
@@ -457,6 +468,7 @@ class Config:
         _one_of(self, "acquisition", ("ei", "logei"))
         _one_of(self, "refit", ("period", "auto"))
         _at_least(self, "refit_z", 1)
+        _at_least(self, "refit_growth", 0)
         _one_of(self, "prior", ("mean", "distribution"))
         if method == "mbmf" and self.prior == "distribution" and self.surface_warp != "none":
             raise ConfigError(
@@ -590,7 +602,7 @@ _GP_FIELDS = ("gp_max_points", "gp_inducing", "gp_restarts", "gp_fit")
 """Settings of the learned GP model (stored with their defaults when no GP is learned)."""
 _NEW_GP_FIELDS = ("gp_refit", "gp_mean", "gp_stop", "gp_screen", "gp_restart_growth")
 _SEARCH_FIELDS = ("surface_bounds", "surface_warp", "acquisition", "polish")
-_MBMF_FIELDS = ("refit", "refit_z", "prior")
+_MBMF_FIELDS = ("refit", "refit_z", "refit_growth", "prior")
 
 
 def _normalise_unused(cfg: Config) -> None:
@@ -618,7 +630,7 @@ def _normalise_unused(cfg: Config) -> None:
     if cfg.method != "mbmf":
         unused += _MBMF_FIELDS
     elif cfg.refit != "auto":
-        unused.append("refit_z")
+        unused += ["refit_z", "refit_growth"]
     for name in unused:
         object.__setattr__(cfg, name, defaults[name])
 

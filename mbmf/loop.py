@@ -10,8 +10,8 @@ differ only in the prior of the response surface or in the proposal:
 
 Beyond the paper, MBMF options (``Config.refit``, ``Config.prior``): ``F=auto`` refits
 ``f_L`` after an iteration where the prior was wrong by more than the surface expects
-(:meth:`~mbmf.surface.ResponseSurface.prior_error` above ``refit_z``), and the distribution
-prior adds the covariance of ``J_L``'s particle costs to the surface's kernel.
+(:meth:`~mbmf.surface.ResponseSurface.prior_error` above ``refit_z``) or once the data grew
+by ``refit_growth`` percent since the last fit, and the distribution prior adds the covariance of ``J_L``'s particle costs to the surface's kernel.
 
 One iteration is one execution on the real system. The trial seed fixes the initial
 policies (so all methods of a trial start from the same data), the common random numbers of
@@ -344,6 +344,7 @@ class TrialState:
             model_factory = make_model
         self.result = TrialResult(config=config)
         self.D1: list[Transitions] = []  # dynamics data (s_k, a_k, s_{k+1})
+        self._n_fitted = 0  # transitions the model was last fitted to
         self.D2_theta: list[np.ndarray] = []  # response-surface data (theta, J(theta))
         self.D2_cost: list[float] = []
         self.model = model_factory(config) if config.uses_model else None
@@ -557,8 +558,14 @@ class TrialState:
         if it >= config.iterations:
             return False  # no iteration follows the last one
         if config.refit == "auto" and asked.phase == "mbmf":
-            # F=auto (beyond the paper): when the prior was newly wrong at theta'.
-            return asked.surface.prior_error(asked.theta, cost) > config.refit_z
+            # F=auto (beyond the paper): when the prior was newly wrong at theta', or the
+            # data grew by refit_growth percent since the model was last fitted.
+            if asked.surface.prior_error(asked.theta, cost) > config.refit_z:
+                return True
+            if not config.refit_growth or not getattr(self.model, "learns", True):
+                return False  # a simulator model learns nothing from more data
+            grown = sum(len(t) for t in self.D1)
+            return grown * 100 >= (100 + config.refit_growth) * self._n_fitted
         return SCHEDULES[config.method].refit_after(it, config)
 
     def _record(self, asked: _Asked, cost, diverged, t_rollout, **fields) -> IterationRecord:
@@ -596,7 +603,9 @@ class TrialState:
                 "no finite transitions to fit the dynamics model: every rollout so far diverged"
             )
         model = self.model
-        model.fit(Transitions.concatenate(self.D1), self.streams(_MODEL, iteration))
+        data = Transitions.concatenate(self.D1)
+        model.fit(data, self.streams(_MODEL, iteration))
+        self._n_fitted = len(data)
         if self.J_L is None or getattr(model, "learns", True):
             self.J_L = ModelCost(self.task, model, self.noise)  # same common random numbers
         # (a model that does not learn from D1, e.g. a simulator, keeps J_L and its cache)

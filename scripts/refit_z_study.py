@@ -2,6 +2,7 @@
 
     python scripts/refit_z_study.py --seeds 100 120 --jobs 2      # run and report
     python scripts/refit_z_study.py --seeds 100 120 --report-only
+    python scripts/refit_z_study.py --seeds 100 104 --growth 0 --report-only   # the first rule
 
 Runs MBMF with the automatic refit rule (``refit="auto"``, :meth:`ResponseSurface.prior_error`)
 at each candidate threshold (``--z``, default 2, 3 and 5) on both tasks at the paper's
@@ -17,8 +18,8 @@ over the seeds and then over the tasks. A tie within one paired standard error o
 goes to the larger threshold (fewer refits, less compute).
 
 The report: per task and threshold the final cost (mean ± SE), the paired difference against
-the chosen threshold, the refits per trial (mean, and the iterations), and the compute per
-trial (mean ``compute_seconds``).
+the chosen threshold, the refits per trial after an iteration (mean and range; the first fit
+after the initial policies not counted), and the compute per trial (mean ``compute_seconds``).
 """
 
 from __future__ import annotations
@@ -48,6 +49,12 @@ def best_known_cost(task: str) -> float:
     return float(rollout(make_task(task), ref, seed=0).cost)
 
 
+GROWTH_FREE: dict[str, int] = {}
+"""The references' settings: this version's defaults."""
+GROWTH: dict[str, int] = {}
+"""``{"refit_growth": G}`` when ``--growth`` is given (default: ``Config``'s)."""
+
+
 def config(task: str, seed: int, z: int) -> Config:
     """MBMF (F=auto) at threshold ``z``, the paper's iterations, this version's defaults."""
     return Config(
@@ -57,6 +64,7 @@ def config(task: str, seed: int, z: int) -> Config:
         refit_z=z,
         iterations=PAPER[task].iterations,
         seed=seed,
+        **GROWTH,
     )
 
 
@@ -96,6 +104,37 @@ def choose(store: ResultStore, seeds: list[int], zs) -> tuple[int, dict[int, np.
     return chosen, rel
 
 
+def references(seeds: list[int], chosen: int) -> str:
+    """MBMF (F=auto) at the chosen threshold against MB and MBMF (F=1) on the same seeds,
+    where those are stored: this version's store, else 0.2.0's (whose trials at this
+    version's defaults, the study that chose them, this version's code re-runs bit for
+    bit)."""
+    stores = [ResultStore(version=mbmf.__version__), ResultStore(version="0.2.0")]
+
+    def load(cfg):
+        return next((r for st in stores if (r := st.load(cfg)) is not None), None)
+
+    lines = [
+        f"| task | reference | seeds | reference final cost | F=auto (z={chosen}) - reference |",
+        "|---|---|---|---|---|",
+    ]
+    for t in TASKS:
+        its = PAPER[t].iterations
+        for m, F, label in (("mb", 1, "MB"), ("mbmf", 1, "MBMF (F=1)")):
+            ref, auto = [], []
+            for s in seeds:
+                r = load(Config(task=t, method=m, F=F, iterations=its, seed=s, **GROWTH_FREE))
+                if r is not None:
+                    ref.append(r.final_cost)
+                    auto.append(load(config(t, s, chosen)).final_cost)
+            if not ref:
+                continue
+            d = np.array(auto) - np.array(ref)
+            se = d.std(ddof=1) / np.sqrt(len(d)) if len(d) > 1 else float("nan")
+            lines.append(f"| {t} | {label} | {len(d)} | {ms(ref)} | {d.mean():+.2f} ± {se:.2f} |")
+    return "\n".join(lines)
+
+
 def report(store: ResultStore, seeds: range, zs) -> str:
     """The table of the study (Markdown) and the choice."""
     done = paired_seeds(store, seeds, zs)
@@ -103,7 +142,8 @@ def report(store: ResultStore, seeds: range, zs) -> str:
         return "no seed has all its trials stored"
     chosen, rel = choose(store, done, zs)
     lines = [
-        f"mbmf {store.version}, MBMF (F=auto), design seeds {done[0]}-{done[-1]} "
+        f"mbmf {store.version}, MBMF (F=auto, refit_growth={config(TASKS[0], 0, 3).refit_growth}), "
+        f"design seeds {done[0]}-{done[-1]} "
         f"({len(done)} seeds with every trial stored):",
         "",
         "| task | refit_z | final cost | - chosen (paired) | refits per trial | "
@@ -115,7 +155,9 @@ def report(store: ResultStore, seeds: range, zs) -> str:
         ref = np.array([r.final_cost for r in res[chosen]])
         for z in zs:
             cost = np.array([r.final_cost for r in res[z]])
-            refits = [sum(bool(rec.model_refit) for rec in r.records) for r in res[z]]
+            refits = [
+                sum(rec.model_refit for rec in r.records if rec.iteration > 0) for r in res[z]
+            ]
             d = cost - ref
             diff = (
                 "-"
@@ -129,6 +171,7 @@ def report(store: ResultStore, seeds: range, zs) -> str:
                 f"| {t} | {z} | {ms(cost)} | {diff} | {np.mean(refits):.1f} "
                 f"(range {min(refits)}-{max(refits)}) | {secs:.0f} |"
             )
+    lines += ["", references(done, chosen)]
     lines += [
         "",
         "mean relative final cost over both tasks (final cost / best known cost): "
@@ -142,6 +185,12 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--seeds", type=int, nargs=2, default=(100, 120), metavar=("FIRST", "STOP"))
     p.add_argument("--z", type=int, nargs="+", default=list(Z_CANDIDATES))
+    p.add_argument(
+        "--growth",
+        type=int,
+        help="refit_growth of the trials (default: Config's; 0: the rule on the prior's error "
+        "alone, as first built)",
+    )
     p.add_argument("--seeds-per-sweep", type=int, default=2, metavar="N")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--report-only", action="store_true", help="report what is stored")
@@ -150,6 +199,8 @@ def main() -> None:
         p.error("design seeds only (100-129): the paper seeds 0-29 are for reporting")
     if min(a.z) < 1:
         p.error("refit_z must be at least 1")
+    if a.growth is not None:
+        GROWTH["refit_growth"] = a.growth
     seeds = range(*a.seeds)
     store = ResultStore(version=mbmf.__version__)
     if not a.report_only:

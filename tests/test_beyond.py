@@ -117,7 +117,9 @@ def test_prior_error_in_closed_form():
 def test_auto_refits_exactly_when_the_prior_error_exceeds_refit_z(monkeypatch):
     errors = iter([10.0, 0.5, 2.9, 3.1, 0.0, 50.0])
     monkeypatch.setattr(ResponseSurface, "prior_error", lambda self, theta, cost: next(errors))
-    cfg = Config(method="mbmf", refit="auto", refit_z=3, seed=5, **dict(TINY, iterations=6))
+    cfg = Config(
+        method="mbmf", refit="auto", refit_z=3, refit_growth=0, seed=5, **dict(TINY, iterations=6)
+    )
     records = run_trial(cfg).records
     assert records[cfg.n_init - 1].model_refit  # the first model (Algorithm 1, line 4)
     # After iterations 1 .. 6: refit where the error exceeds 3, never after the last.
@@ -129,6 +131,25 @@ def test_auto_refits_exactly_when_the_prior_error_exceeds_refit_z(monkeypatch):
         False,
         False,
     ]
+
+
+def test_auto_also_refits_once_the_data_grew_by_refit_growth(monkeypatch):
+    """A prior that is never wrong (error 0) is refitted only for the data: after the
+    iterations where the transitions have grown by ``refit_growth`` percent since the
+    model's last fit (50 per point-mass rollout: fits at 100, 150, 250 transitions)."""
+    monkeypatch.setattr(ResponseSurface, "prior_error", lambda self, theta, cost: 0.0)
+    cfg = Config(method="mbmf", refit="auto", refit_growth=50, seed=5, **dict(TINY, iterations=6))
+    records = run_trial(cfg).records
+    told = records[cfg.n_init :]
+    assert [r.model_refit for r in told] == [True, False, True, False, False, False]
+    # The same from the records: refit where the data reached 1.5x the last fit's.
+    fitted = records[cfg.n_init - 1].n_transitions
+    for r in told[:-1]:
+        assert r.model_refit == (r.n_transitions >= 1.5 * fitted)
+        fitted = r.n_transitions if r.model_refit else fitted
+    # Without it (refit_growth=0), the same trial never refits after the first model.
+    cfg0 = cfg.replace(refit_growth=0)
+    assert not any(r.model_refit for r in run_trial(cfg0).records[cfg.n_init :])
 
 
 def test_auto_never_refits_with_the_true_simulator_as_the_model():
