@@ -8,13 +8,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mbmf import notebook
+from mbmf import notebook, plots
+from mbmf.analysis import beyond_table
 from mbmf.cli import main
 from mbmf.config import Config, ConfigError
-from mbmf.loop import run_trial
+from mbmf.loop import IterationRecord, TrialResult, run_trial
 from mbmf.model_cost import ModelCost, draw_common_noise
 from mbmf.models import make_model
-from mbmf.results import ResultStore, comparable, config_key, method_slug
+from mbmf.results import ResultStore, comparable, config_key, method_slug, results_frame
 from mbmf.surface import ParticleCovariance, ResponseSurface
 from mbmf.task import make_task, rollout
 from mbmf.types import Transitions
@@ -279,3 +280,93 @@ def test_distribution_prior_changes_the_trial_where_the_particles_spread():
     dist = run_trial(cfg.replace(prior="distribution"))
     assert comparable(dist)[: cfg.n_init] == comparable(mean)[: cfg.n_init]  # same start
     assert comparable(dist) != comparable(mean)  # the kernel is used
+
+
+# ------------------------------------------------------------------ the table and figure
+_UNUSED = dict(
+    model_cost=float("nan"),
+    model_cost_se=float("nan"),
+    diverged=False,
+    n_transitions=0,
+    t_model=0.0,
+    t_surface=0.0,
+    t_acquisition=0.0,
+    t_rollout=0.0,
+)
+
+
+def _fabricated(cfg: Config, final: float, refits: list[bool]) -> TrialResult:
+    """A trial of ``cfg`` whose best cost falls linearly from ``final + 10`` to ``final``
+    over its iterations, refitted after the iterations where ``refits`` says so."""
+    records = [
+        IterationRecord(
+            **_UNUSED,
+            iteration=0,
+            phase="init",
+            theta=(0.0,),
+            cost=final + 10,
+            best_cost=final + 10,
+            model_refit=cfg.uses_model,
+        )
+    ]
+    for it in range(1, cfg.iterations + 1):
+        best = final + 10 * (1 - it / cfg.iterations)
+        records.append(
+            IterationRecord(
+                **_UNUSED,
+                iteration=it,
+                phase=cfg.method,
+                theta=(float(it),),
+                cost=best,
+                best_cost=best,
+                model_refit=refits[it - 1],
+            )
+        )
+    return TrialResult(config=cfg, records=records)
+
+
+def test_beyond_table_against_direct_computation():
+    """Means, paired differences against MB and against the best fixed F, and refits per
+    trial, on fabricated trials whose values are known."""
+    its = 4
+    base = dict(task="point-mass", iterations=its)
+    finals = {  # label -> final best cost per seed 0, 1, 2
+        "MB": [20.0, 22.0, 24.0],
+        "MBMF (F=1)": [21.0, 22.0, 26.0],  # mean 23.0: the best fixed F
+        "MBMF (F=2)": [25.0, 24.0, 26.0],
+        "MBMF (F=auto)": [20.0, 23.0, 23.0],
+    }
+    configs = {
+        "MB": Config(method="mb", **base),
+        "MBMF (F=1)": Config(method="mbmf", F=1, **base),
+        "MBMF (F=2)": Config(method="mbmf", F=2, **base),
+        "MBMF (F=auto)": Config(method="mbmf", refit="auto", **base),
+    }
+    refits = {
+        "MB": [True, True, True, False],
+        "MBMF (F=1)": [True, True, True, False],
+        "MBMF (F=2)": [False, True, False, False],
+        "MBMF (F=auto)": [True, False, False, False],
+    }
+    trials = [
+        _fabricated(cfg.replace(seed=s), finals[label][s], refits[label])
+        for label, cfg in configs.items()
+        for s in range(3)
+    ]
+    table = beyond_table(results_frame(trials)).set_index("label")
+    assert list(table.index) == ["MBMF (F=1)", "MBMF (F=2)", "MBMF (F=auto)"]
+    for label in table.index:
+        x, mb, best = (np.array(finals[k]) for k in (label, "MB", "MBMF (F=1)"))
+        assert table.loc[label, "mean"] == pytest.approx(x.mean())
+        assert table.loc[label, "se"] == pytest.approx(x.std(ddof=1) / np.sqrt(3))
+        assert table.loc[label, "vs_MB"] == pytest.approx((x - mb).mean())
+        assert table.loc[label, "vs_MB_se"] == pytest.approx((x - mb).std(ddof=1) / np.sqrt(3))
+        if label == "MBMF (F=1)":
+            assert np.isnan(table.loc[label, "vs_best_F"])
+        else:
+            assert table.loc[label, "vs_best_F"] == pytest.approx((x - best).mean())
+        assert table.loc[label, "refits"] == sum(refits[label])
+    # The figure draws one panel per task, one line per configuration.
+    fig = plots.beyond_figure({"point-mass": results_frame(trials)})
+    (ax,) = fig.axes
+    assert len(ax.get_lines()) == 4
