@@ -406,10 +406,11 @@ class Config:
         finding the optimal update frequency").""",
     )
     refit_z: int = setting(
-        3,
+        5,
         """MBMF with ``refit="auto"``: the prior's error at the newest policy (in the standard
         deviations the response surface expects of it) above which the model is refitted.
-        Provisional: to be chosen on the design seeds (docs/method.md).""",
+        Chosen on design seeds 100-109 among 2, 3 and 5 (``scripts/refit_z_study.py``,
+        docs/method.md).""",
     )
     refit_growth: int = setting(
         25,

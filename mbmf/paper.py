@@ -245,7 +245,7 @@ FIGURES: dict[str, dict] = {
     "table1": {**_V, "task": "point-mass", "iterations": 25, "seed": 0},
     "table2": {**_V, "task": "arm-push", "iterations": 20, "seed": 0},
     "presets": {"version": "0.1.0", "compare": "fast", "seed": 0},
-    "beyond": {**_V, "seed": 0, "refit_z": 3},
+    "beyond": {**_V, "seed": 0, "refit_z": 5},
     "bias": {
         "version": "0.1.0",
         "preset": "revised",
