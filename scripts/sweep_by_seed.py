@@ -50,17 +50,22 @@ def main() -> None:
     tasks = a.task or ["point-mass", "arm-push"]
     store = ResultStore()
     store.check_writable()
+    # The beyond set has two configurations per task and seed: a block is every task of a
+    # seed, so that both workers stay busy.
+    blocks = [[t] for t in tasks] if a.set == "paper" else [tasks]
     for seed in range(*a.seeds):
-        for task in tasks:
-            if a.set == "beyond":
-                configs = beyond_configs(task, trials=1, seed_start=seed, **settings)
-            else:
-                configs = paper_configs(task, trials=1, seed_start=seed, **settings)
-                configs += reference_configs(task, trials=1, seed_start=seed, **settings)
+        for block in blocks:
+            configs = []
+            for task in block:
+                if a.set == "beyond":
+                    configs += beyond_configs(task, trials=1, seed_start=seed, **settings)
+                else:
+                    configs += paper_configs(task, trials=1, seed_start=seed, **settings)
+                    configs += reference_configs(task, trials=1, seed_start=seed, **settings)
             run_sweep(configs, store, jobs=a.jobs, progress=False)
             wall = time.perf_counter() - t0
             print(
-                f"{task} seed {seed}: {len(configs)} configurations stored "
+                f"{' and '.join(block)} seed {seed}: {len(configs)} configurations stored "
                 f"({wall / 60:.1f} min of wall time so far)",
                 flush=True,
             )
