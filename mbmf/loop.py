@@ -11,7 +11,8 @@ differ only in the prior of the response surface or in the proposal:
 Beyond the paper, MBMF options (``Config.refit``, ``Config.prior``): ``F=auto`` refits
 ``f_L`` after an iteration where the prior was wrong by more than the surface expects
 (:meth:`~mbmf.surface.ResponseSurface.prior_error` above ``refit_z``) or once the data grew
-by ``refit_growth`` percent since the last fit, and the distribution prior adds the covariance of ``J_L``'s particle costs to the surface's kernel.
+by ``refit_growth`` percent since the last fit, and the distribution prior adds the
+covariance of ``J_L``'s particle costs to the surface's kernel.
 
 One iteration is one execution on the real system. The trial seed fixes the initial
 policies (so all methods of a trial start from the same data), the common random numbers of

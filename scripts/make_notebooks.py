@@ -483,6 +483,80 @@ def notebooks(trials: int) -> dict[str, list]:
             "beat MB."
         ),
     ]
+    nbs["beyond"] = [
+        new_markdown_cell(
+            "# Beyond the paper: an automatic F, and the cost distribution as the prior\n\n"
+            "Two options of MBMF that the paper leaves open, against its MBMF with a fixed "
+            "period F and against MB, on the paper's seeds and settings. **MBMF (F=auto)** "
+            "refits the dynamics model and redefines the prior `J_L` after an iteration where "
+            "the prior was wrong at the new policy by more than `refit_z` of the errors the "
+            "response surface expects of it (`mbmf.surface.ResponseSurface.prior_error`), or "
+            "where the dynamics data have grown by a quarter since the last fit "
+            "(`refit_growth`); `refit_z` was chosen on the design seeds 100-109 "
+            "(docs/method.md). **The distribution "
+            "prior** (`prior='distribution'`, at each task's headline F: 10 on the point mass, "
+            "1 on the arm) adds the covariance of the Monte-Carlo particle costs of `J_L` to "
+            "the surface's kernel, as the paper's footnote to Section 5 suggests. `vs_MB` and "
+            "`vs_best_F` are paired differences of the final best cost (mean over the seeds, "
+            "`_se` its standard error; negative: better), the best fixed F being the MBMF "
+            "(F=1, 5, 10) with the lowest mean; `refits` the model refits per trial.\n\n"
+            + TRIALS_NOTE.format(nb="notebooks/beyond.ipynb", example="-p refit_z 5")
+        ),
+        _parameters(
+            {
+                "trials": t,
+                "seed": repr(FIGURES["beyond"]["seed"]),
+                "refit_z": repr(FIGURES["beyond"]["refit_z"]),
+                "preset": repr(FIGURES["beyond"]["preset"]),
+                "version": repr(FIGURES["beyond"]["version"]),
+                "jobs": "1",
+            }
+        ),
+        new_code_cell(
+            f"{IMPORTS}\n"
+            "import pandas as pd\n\n"
+            "from mbmf.analysis import beyond_table\n"
+            "from mbmf.paper import HEADLINE_F, PAPER\n\n"
+            "p = notebook.check(\n    trials=trials, seed=seed, refit_z=refit_z, preset=preset, "
+            "version=version, jobs=jobs\n)\n"
+            'run = dict(trials=p["trials"], seed=p["seed"], preset=p["preset"], '
+            'version=p["version"], jobs=p["jobs"])'
+        ),
+        _load(
+            "frames = {}\n"
+            "for task, spec in PAPER.items():\n"
+            '    paper_rows = ["MB", *[f"MBMF (F={f})" for f in spec.F]]\n'
+            "    its = spec.iterations\n"
+            "    parts = [\n"
+            "        notebook.results(task, paper_rows, iterations=its, **run),\n"
+            '        notebook.results(task, ["MBMF (F=auto)"], iterations=its, '
+            'refit_z=p["refit_z"], **run),\n'
+            "    ]\n"
+            "    F = HEADLINE_F[task]\n"
+            "    dist = notebook.results(\n"
+            '        task, [f"MBMF (F={F})"], iterations=its, prior="distribution", **run\n'
+            "    )\n"
+            '    parts.append(dist.assign(label=f"MBMF (F={F}, distribution)"))\n'
+            "    frames[task] = pd.concat(parts, ignore_index=True)"
+        ),
+        new_code_cell(
+            SHOWN + "for task, frame in frames.items():\n    print(notebook.describe(frame))"
+        ),
+        new_code_cell(
+            "for task, frame in frames.items():\n"
+            '    print(f"{task}:")\n'
+            "    print(beyond_table(frame).round(2).to_string(index=False))"
+        ),
+        new_markdown_cell(
+            "The learning curves (mean over the trials) of MB, the paper's MBMF and the two "
+            "options:"
+        ),
+        new_code_cell(
+            "fig = plots.beyond_figure(frames)\n"
+            'plots.save(fig, notebook.figure_name("beyond", p))\n'
+            "fig"
+        ),
+    ]
     return nbs
 
 

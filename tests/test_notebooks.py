@@ -26,6 +26,7 @@ from mbmf.results import ResultStore
 TINY_NB = dict(iterations=2, n_init=2, direct_maxfun=30, surface_restarts=0, gp_restarts=0)
 
 NOTEBOOKS = [
+    "beyond",
     "bias",
     "fig1",
     "fig2",
@@ -78,6 +79,7 @@ def test_check_accepts_and_normalises():
         # The rule of Config and the command line (issue 29, item 6).
         ({"F": 26, "iterations": 25}, "parameter F must be at most iterations (25): it is"),
         ({"Fs": [1, 30], "iterations": 25}, "parameter Fs[1] must be at most iterations (25)"),
+        ({"refit_z": 0}, "parameter refit_z (MBMF (F=auto)'s refit threshold) must be at least 1"),
         ({"colour": 1}, "unknown parameter 'colour'"),
         (
             {"preset": "turbo"},
