@@ -5,6 +5,7 @@ search, their reference row), then of seed 1, ...
     python scripts/sweep_by_seed.py --task point-mass --seeds 0 30 --jobs 2
     python scripts/sweep_by_seed.py --preset fast --seeds 0 30 --jobs 2   # mbmf.config.PRESETS
     python scripts/sweep_by_seed.py --set beyond --seeds 0 30 --jobs 2    # issue 15's rows
+    python scripts/sweep_by_seed.py --set bias --seeds 100 120 --jobs 2   # the bias study
 
 This is how this version's paper set is computed while the notebooks show the released one
 (README, "Result sets"): run a block of seeds that finishes, commit ``results/``, go on.
@@ -20,6 +21,7 @@ from __future__ import annotations
 import argparse
 import time
 
+from mbmf.bias import bias_configs
 from mbmf.config import preset_settings
 from mbmf.paper import beyond_configs, paper_configs, reference_configs
 from mbmf.results import ResultStore
@@ -34,10 +36,11 @@ def main() -> None:
     p.add_argument("--preset", default="paper", help="settings preset (mbmf.config.PRESETS)")
     p.add_argument(
         "--set",
-        choices=("paper", "beyond"),
+        choices=("paper", "beyond", "bias"),
         default="paper",
         help="paper: Tables 1-2 and random search; beyond: MBMF (F=auto) and the distribution "
-        "prior (mbmf.paper.beyond_configs, issue 15)",
+        "prior (mbmf.paper.beyond_configs, issue 15); bias: the model-bias study "
+        "(mbmf.bias.bias_configs, issue 14: its seeds are the design seeds, 100 on)",
     )
     p.add_argument("--refit-z", type=int, help="F=auto's threshold (--set beyond)")
     a = p.parse_args()
@@ -50,8 +53,8 @@ def main() -> None:
     tasks = a.task or ["point-mass", "arm-push"]
     store = ResultStore()
     store.check_writable()
-    # The beyond set has two configurations per task and seed: a block is every task of a
-    # seed, so that both workers stay busy.
+    # The beyond and bias sets have few configurations per task and seed, or few long ones:
+    # a block is every task of a seed, so that both workers stay busy.
     blocks = [[t] for t in tasks] if a.set == "paper" else [tasks]
     for seed in range(*a.seeds):
         for block in blocks:
@@ -59,6 +62,8 @@ def main() -> None:
             for task in block:
                 if a.set == "beyond":
                     configs += beyond_configs(task, trials=1, seed_start=seed, **settings)
+                elif a.set == "bias":
+                    configs += bias_configs(task, trials=1, seed=seed, **settings)
                 else:
                     configs += paper_configs(task, trials=1, seed_start=seed, **settings)
                     configs += reference_configs(task, trials=1, seed_start=seed, **settings)
