@@ -28,10 +28,25 @@ from mbmf.results import ResultStore
 from mbmf.sweep import run_sweep
 
 
+def _expected_cost_rank(config) -> int:
+    """0 for a trial with a learned model (dynamics refits and searches: the longest), 1 with
+    a simulator model (searches only), 2 without a model (MF, random search: seconds)."""
+    if not config.uses_model:
+        return 2
+    return 0 if config.model == "gp" else 1
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--task", action="append", help="task (repeatable; default both)")
     p.add_argument("--seeds", type=int, nargs=2, default=(0, 30), metavar=("FIRST", "STOP"))
+    p.add_argument(
+        "--stride",
+        type=int,
+        default=1,
+        help="every STRIDE-th seed of the range: two runs of --jobs 1 on --seeds 100 120 "
+        "--stride 2 and --seeds 101 120 --stride 2 share the seeds with no idle worker",
+    )
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--preset", default="paper", help="settings preset (mbmf.config.PRESETS)")
     p.add_argument(
@@ -56,7 +71,9 @@ def main() -> None:
     # The beyond and bias sets have few configurations per task and seed, or few long ones:
     # a block is every task of a seed, so that both workers stay busy.
     blocks = [[t] for t in tasks] if a.set == "paper" else [tasks]
-    for seed in range(*a.seeds):
+    if a.stride < 1:
+        p.error("--stride must be >= 1")
+    for seed in range(*a.seeds, a.stride):
         for block in blocks:
             configs = []
             for task in block:
@@ -67,6 +84,8 @@ def main() -> None:
                 else:
                     configs += paper_configs(task, trials=1, seed_start=seed, **settings)
                     configs += reference_configs(task, trials=1, seed_start=seed, **settings)
+            if a.set == "bias":  # longest first (learned models, then simulators), so
+                configs.sort(key=_expected_cost_rank)  # that no worker idles at the end
             run_sweep(configs, store, jobs=a.jobs, progress=False)
             wall = time.perf_counter() - t0
             print(
