@@ -24,6 +24,8 @@ from mbmf.paper import HEADLINE_F, PAPER
 __all__ = [
     "BIAS_F",
     "BIAS_MODELS",
+    "BIAS_SEEDS",
+    "BIAS_TRIALS",
     "bias_configs",
     "bias_figure",
     "bias_table",
@@ -50,6 +52,10 @@ BIAS_F = HEADLINE_F
 """MBMF's period per task: the paper's headline F (Tables 1-2)."""
 BIAS_SEEDS = 100
 """The study runs on the design seeds (100-129), not the paper's seeds."""
+BIAS_TRIALS = 20
+"""The study's size: design seeds 100-119. Issue 14 asks for 20-30 seeds within about 3 hours
+on 2 cores, and 20 if 30 cost more: at the paper preset a seed of both tasks costs about
+1600 core-s on an AVX2 machine (docs/method.md), so 30 seeds would take 7 hours there."""
 
 
 def bias_configs(

@@ -559,12 +559,21 @@ def _changed_settings(config, base: dict | None = None) -> str:
     :class:`~mbmf.config.Config` that differ from those of the same method with the
     settings ``base`` (default: none, i.e. the defaults; e.g. a version's paper preset),
     besides those its label and task name."""
-    ref = config.replace(**{**_config_defaults(), **(base or {}), "task": config.task})
+    defaults = {**_config_defaults(), **(base or {})}
+    # Compared with the same model: the settings a model does not use are normalised with it
+    # (a simulator model learns no GP), and are not differences of the trial.
+    ref = config.replace(**{**defaults, "task": config.task, "model": config.model})
     ref = ref.replace(**{name: getattr(config, name) for name in _NAMED_BY_LABEL})
+    model = config.replace(model=defaults["model"]).model  # "-" where no model is used
+    changed = [f"model={config.model}"] if config.model != model else []
     return ", ".join(
-        f"{name}={getattr(config, name)}"
-        for name in _config_defaults()
-        if name not in _NAMED_BY_LABEL and getattr(config, name) != getattr(ref, name)
+        changed
+        + [
+            f"{name}={getattr(config, name)}"
+            for name in _config_defaults()
+            if name not in _NAMED_BY_LABEL | {"model"}
+            and getattr(config, name) != getattr(ref, name)
+        ]
     )
 
 
@@ -637,6 +646,7 @@ def _status(args) -> int:
             f"\ncompute of the {timed + unknown} missing trials: "
             + describe_estimate(projected, timed, unknown)
         )
+    paper_keys |= _bias_status(store, settings, stored)
     for name, other in PRESETS_BY_VERSION[store.version].items():
         if name == args.preset or other == settings:  # e.g. revised = paper since 0.2.0
             continue
@@ -711,6 +721,37 @@ def _status(args) -> int:
         )
         return 1
     return 0
+
+
+def _bias_status(store, settings: dict, stored) -> set[str]:
+    """Print the model-bias study's progress (:mod:`mbmf.bias`, :data:`~mbmf.bias.BIAS_TRIALS`
+    design seeds at ``settings``) if any of its trials is stored; return its keys."""
+    from mbmf.bias import BIAS_SEEDS, BIAS_TRIALS, bias_configs
+    from mbmf.paper import PAPER
+
+    have = {store.key(c) for c in stored}
+    per_task = {t: bias_configs(t, trials=BIAS_TRIALS, seed=BIAS_SEEDS, **settings) for t in PAPER}
+    keys = {store.key(c) for configs in per_task.values() for c in configs}
+    if not keys & have:
+        return keys
+    last = BIAS_SEEDS + BIAS_TRIALS - 1
+    print(
+        f"\nmodel-bias study (mbmf.bias, notebooks/bias.ipynb), design seeds {BIAS_SEEDS}-{last}:"
+    )
+    complete: set[int] = set(range(BIAS_SEEDS, last + 1))
+    for task, configs in per_task.items():
+        rows: dict[str, list[int]] = {}
+        for c in configs:
+            row = rows.setdefault(c.label if not c.uses_model else f"{c.label} | {c.model}", [0, 0])
+            row[store.key(c) in have] += 1
+            if store.key(c) not in have:
+                complete.discard(c.seed)
+        print(f"  {task}:")
+        for name, (missing, done) in rows.items():
+            mark = "complete" if missing == 0 else f"missing {missing}"
+            print(f"    {name:<30} {done:>3}/{done + missing:<3} {mark}")
+    print(f"  seeds complete on both tasks (every configuration): {_seed_ranges(complete)}")
+    return keys
 
 
 def _seed_ranges(seeds) -> str:

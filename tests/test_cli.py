@@ -310,6 +310,36 @@ def test_status_counts_paper_trials(tmp_path, capsys, monkeypatch):
     )
 
 
+def test_status_counts_the_bias_study_by_model(tmp_path, capsys):
+    """The model-bias study's trials (mbmf.bias) are counted per method and model, not listed
+    among the other configurations; a simulator model's trial outside it is listed with its
+    model and without the GP settings that the model normalises away."""
+    from mbmf.bias import BIAS_TRIALS, bias_configs
+    from mbmf.config import preset_settings
+
+    store = ResultStore(tmp_path)
+    tiny = run_trial(Config(task="arm-push", method="mf", iterations=2, seed=100))
+    (cfg,) = [
+        c
+        for c in bias_configs("arm-push", trials=1, **preset_settings("paper"))
+        if c.model == "box-mass-x2" and c.method == "mb"
+    ]
+    store.save(as_trial_of(tiny, cfg))
+    assert main(["status", "--results", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "model-bias study (mbmf.bias, notebooks/bias.ipynb), design seeds 100-119:" in out
+    assert re.search(
+        rf"^ +MB \| box-mass-x2 +1/{BIAS_TRIALS} +missing {BIAS_TRIALS - 1}$", out, re.M
+    )
+    assert re.search(rf"^ +MB \| oracle +0/{BIAS_TRIALS} +missing {BIAS_TRIALS}$", out, re.M)
+    assert "seeds complete on both tasks (every configuration): none" in out
+    assert "other configurations stored" not in out
+    store.save(as_trial_of(tiny, cfg.replace(iterations=3)))
+    assert main(["status", "--results", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "  arm-push MB (3 iterations, model=box-mass-x2): 1 trial(s)" in out
+
+
 def test_reproduce_runs_missing_trials_and_notebooks(tmp_path, capsys, monkeypatch):
     # Once this version's set is the one the notebooks show (mbmf.paper.SHOWN_VERSION),
     # reproduce computes what is missing of it. A miniature paper set, so that the whole

@@ -65,6 +65,21 @@ def test_the_shown_paper_sets_are_complete(version):
     assert not [s for s in store.stale() if s.reason != "other package version"]
 
 
+def test_the_shown_bias_study_is_complete():
+    """Every trial ``notebooks/bias.ipynb`` shows (``FIGURES["bias"]``: its result set, preset,
+    seeds and each task's models) is stored, so that nbval and ``mbmf reproduce`` read the
+    study and never compute it (at this version a missing trial would be computed: hours)."""
+    from mbmf.bias import bias_configs
+    from mbmf.paper import FIGURES
+
+    fig = FIGURES["bias"]
+    store = ResultStore(version=fig["version"])
+    settings = preset_settings(fig["preset"], fig["version"])
+    for task in fig["tasks"]:
+        configs = bias_configs(task, trials=fig["trials"], seed=fig["seed"], **settings)
+        assert store.missing(configs) == [], task
+
+
 def test_stored_mf_trial_reruns_identically(store):
     cfg = _first_stored(store, "mf")
     if cfg is None:
