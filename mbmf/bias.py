@@ -31,6 +31,8 @@ __all__ = [
     "bias_table",
     "check",
     "figure_name",
+    "outcome_counts",
+    "point_mass_outcomes",
     "results",
 ]
 
@@ -139,6 +141,75 @@ def bias_table(frame: pd.DataFrame) -> pd.DataFrame:
     order = {m: i for i, m in enumerate(sorted(bias.index, key=lambda m: bias[m]))}
     table["_order"] = table["model"].map(lambda m: order.get(m, -1))
     return table.sort_values(["_order", "label"]).drop(columns="_order").reset_index(drop=True)
+
+
+CONTACT_GAP = 0.01
+"""The mass is at an obstacle when its surface is within this many metres of the cylinder's."""
+HELD_STEPS = 10
+"""A policy is held at an obstacle when the mass is at it for this many of the 50 states
+(0.5 s) or more: the best policies graze obstacle 0 for 3-5 states on their way round it."""
+GOAL_RADIUS = 0.1
+"""A final position within this many metres of the goal has reached it."""
+
+
+def point_mass_outcomes(frame: pd.DataFrame) -> pd.DataFrame:
+    """What the best policy of each point-mass trial does on the true system.
+
+    The best policy (lowest real cost of the trial) is run in the true simulator from the
+    start. Its ``outcome`` is ``"held at obstacle 0"`` (1, 2) if the mass is at that cylinder
+    (within :data:`CONTACT_GAP`) for :data:`HELD_STEPS` states or more, else ``"goal"`` if it
+    ends within :data:`GOAL_RADIUS` of the goal, else ``"elsewhere"``. Held at obstacle 0,
+    the cylinder right in front of the start, is the failure of a model blind to the
+    obstacles (Section 6.1: the agent has no information about them): pushing straight at
+    the goal into it.
+
+    Returns:
+        One row per trial: ``label``, ``model`` (``"-"`` for MF and random search), ``seed``,
+        ``best_cost``, ``steps_at_0``, ``steps_at_1``, ``steps_at_2`` (states of the 51 at
+        each obstacle), ``goal_distance`` (m, at the end) and ``outcome``.
+    """
+    from mbmf.envs.point_mass import POINT_MASS_GOAL, POINT_MASS_OBSTACLES, POINT_MASS_RADIUS
+    from mbmf.models.simulator import SimulatorDynamics
+    from mbmf.task import make_task
+
+    frame = frame[frame["task"] == "point-mass"]
+    steps = [f"steps_at_{i}" for i in range(len(POINT_MASS_OBSTACLES))]
+    columns = ["label", "model", "seed", "best_cost", *steps, "goal_distance", "outcome"]
+    if frame.empty:
+        return pd.DataFrame(columns=columns)
+    best = frame.loc[frame.groupby("key")["cost"].idxmin()].sort_values(["label", "model", "seed"])
+    task, oracle = make_task("point-mass"), SimulatorDynamics("point-mass", name="oracle")
+    thetas = np.array(best["theta"].tolist(), float)
+    noise = np.zeros((task.horizon, 1, oracle.state_dim))
+    _, states = oracle.rollout_costs(task, thetas, noise, return_states=True)
+    xy = states[:, 0, :, :2]  # (B, T + 1, 2): the path of the mass
+    centres, radii = POINT_MASS_OBSTACLES[:, :2], POINT_MASS_OBSTACLES[:, 2]
+    gaps = np.linalg.norm(xy[:, :, None] - centres, axis=3) - radii - POINT_MASS_RADIUS
+    at = (gaps < CONTACT_GAP).sum(axis=1)  # (B, obstacles): states at each
+    to_goal = np.linalg.norm(xy[:, -1] - POINT_MASS_GOAL, axis=1)
+    outcome = np.where(to_goal < GOAL_RADIUS, "goal", "elsewhere").astype(object)
+    held = at.max(axis=1) >= HELD_STEPS
+    outcome[held] = [f"held at obstacle {i}" for i in at.argmax(axis=1)[held]]
+    out = pd.DataFrame(
+        {
+            "label": best["label"].to_numpy(),
+            "model": np.where(best["method"].isin(["mf", "random"]), "-", best["model"]),
+            "seed": best["seed"].to_numpy(),
+            "best_cost": best["cost"].to_numpy(),
+            **{name: at[:, i] for i, name in enumerate(steps)},
+            "goal_distance": to_goal,
+            "outcome": outcome,
+        }
+    )
+    return out[columns].reset_index(drop=True)
+
+
+def outcome_counts(outcomes: pd.DataFrame) -> pd.DataFrame:
+    """Trials per outcome (:func:`point_mass_outcomes`): one row per (label, model), one column
+    per outcome (``goal``, ``held at obstacle 0-2``, ``elsewhere``)."""
+    order = ["goal", *(f"held at obstacle {i}" for i in range(3)), "elsewhere"]
+    counts = outcomes.groupby(["label", "model"])["outcome"].value_counts().unstack(fill_value=0)
+    return counts.reindex(columns=order, fill_value=0).astype(int)
 
 
 def bias_figure(frame: pd.DataFrame, tasks: Sequence[str] | str) -> Figure:

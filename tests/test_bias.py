@@ -84,3 +84,47 @@ def test_figure_name_says_what_differs():
     assert bias.figure_name({**base, "preset": "revised", "F": 5}) == "bias-F5"
     assert bias.figure_name({**base, "preset": "fast"}) == "bias-presetfast"
     assert bias.figure_name({**base, "preset": "revised", "trials": 5}) == "bias-trials5"
+
+
+def test_outcomes_find_the_mass_held_at_obstacle_0_and_at_the_goal():
+    """The best policy of each trial, run on the true system: the straight controller (it
+    pushes at the goal through obstacle 0, the true cost 77.2 of the point mass's docs) is
+    held at obstacle 0; the reference policy (21.3) grazes it and ends at the goal."""
+    import pandas as pd
+
+    from mbmf.envs.point_mass import REFERENCE_THETA
+    from mbmf.task import make_task, rollout
+
+    straight = np.array([1.0, 0, -0.5, 0, 0, 1.0, 0, -0.5])
+    task = make_task("point-mass")
+    J = {
+        name: rollout(task, t).cost
+        for name, t in [("straight", straight), ("ref", REFERENCE_THETA)]
+    }
+    assert J["straight"] == pytest.approx(77.2, abs=0.05) and J["ref"] == pytest.approx(
+        21.3, abs=0.01
+    )
+    rows = [  # a worse first policy in each trial: the best one is classed
+        ("a", "MB", "mb", "obstacle-blind", np.zeros(8), 84.5),
+        ("a", "MB", "mb", "obstacle-blind", straight, J["straight"]),
+        ("b", "MF", "mf", "gp", straight, J["straight"]),
+        ("b", "MF", "mf", "gp", REFERENCE_THETA, J["ref"]),
+    ]
+    frame = pd.DataFrame(
+        [
+            dict(task="point-mass", key=k, label=lab, method=m, model=mod, seed=100,
+                 theta=tuple(t), cost=c, iteration=i)
+            for i, (k, lab, m, mod, t, c) in enumerate(rows)
+        ]
+    )  # fmt: skip
+    out = bias.point_mass_outcomes(frame).set_index("label")
+    assert out.loc["MB", "outcome"] == "held at obstacle 0"
+    assert out.loc["MB", "steps_at_0"] >= bias.HELD_STEPS and out.loc["MB", "goal_distance"] > 1
+    assert out.loc["MB", "best_cost"] == J["straight"]
+    assert out.loc["MF", "outcome"] == "goal" and out.loc["MF", "model"] == "-"
+    assert 0 < out.loc["MF", "steps_at_0"] < bias.HELD_STEPS
+    assert out.loc["MF", "goal_distance"] == pytest.approx(0.035, abs=0.001)  # its docs
+    counts = bias.outcome_counts(bias.point_mass_outcomes(frame))
+    assert counts.loc[("MB", "obstacle-blind"), "held at obstacle 0"] == 1
+    assert counts.loc[("MF", "-"), "goal"] == 1 and counts.to_numpy().sum() == 2
+    assert bias.point_mass_outcomes(frame[frame["task"] == "arm-push"]).empty
