@@ -467,6 +467,23 @@ def notebooks(trials: int) -> dict[str, list]:
             '    table = bias.bias_table(frame[frame["task"] == task])\n'
             "    print(table.round(2).to_string(index=False))"
         ),
+        new_markdown_cell(
+            "On the point mass, where each trial's best policy takes the mass on the true "
+            "system (`mbmf.bias.point_mass_outcomes`): *held at obstacle 0* if the mass rests "
+            "against that cylinder for 10 of the 50 steps or more (the failure of a model "
+            "blind to the obstacles: pushing straight at the goal), else *goal* if it ends "
+            "within 0.1 m of the goal. Trials per outcome, and the mean number of states "
+            "the mass spends at obstacle 0:"
+        ),
+        new_code_cell(
+            'if "point-mass" in p["tasks"]:\n'
+            "    outcomes = bias.point_mass_outcomes(frame)\n"
+            "    counts = bias.outcome_counts(outcomes)\n"
+            '    counts["mean steps at obstacle 0"] = (\n'
+            '        outcomes.groupby(["label", "model"])["steps_at_0"].mean().round(1)\n'
+            "    )\n"
+            "    print(counts.to_string())"
+        ),
         new_code_cell(
             'fig = bias.bias_figure(frame, p["tasks"])\nplots.save(fig, bias.figure_name(p))\nfig'
         ),
