@@ -79,11 +79,16 @@ def test_bad_parameters_name_the_parameter(changes, name):
 
 
 def test_figure_name_says_what_differs():
-    base = dict(tasks=("point-mass", "arm-push"), models=(), F=0, trials=3, seed=100)
-    assert bias.figure_name({**base, "preset": "revised"}) == "bias"
-    assert bias.figure_name({**base, "preset": "revised", "F": 5}) == "bias-F5"
-    assert bias.figure_name({**base, "preset": "fast"}) == "bias-presetfast"
-    assert bias.figure_name({**base, "preset": "revised", "trials": 5}) == "bias-trials5"
+    from mbmf.paper import FIGURES
+
+    fig = FIGURES["bias"]  # the committed notebook's settings
+    base = dict(tasks=fig["tasks"], models=(), F=0, trials=fig["trials"], seed=fig["seed"])
+    assert bias.figure_name({**base, "preset": fig["preset"]}) == "bias"
+    assert bias.figure_name({**base, "preset": fig["preset"], "F": 5}) == "bias-F5"
+    other = "fast" if fig["preset"] != "fast" else "paper"
+    assert bias.figure_name({**base, "preset": other}) == f"bias-preset{other}"
+    n = fig["trials"] + 2
+    assert bias.figure_name({**base, "preset": fig["preset"], "trials": n}) == f"bias-trials{n}"
 
 
 def test_outcomes_find_the_mass_held_at_obstacle_0_and_at_the_goal():

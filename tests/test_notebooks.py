@@ -397,5 +397,8 @@ def test_figure_name_says_the_number_of_trials():
     assert notebook.figure_name("table1", {"trials": 5, "preset": "fast"}) == (
         "table1-trials5-presetfast"
     )
-    assert notebook.figure_name("bias", {"trials": 3, "seed": 100}) == "bias"
-    assert notebook.figure_name("bias", {"trials": 30, "seed": 100}) == "bias-trials30"
+    from mbmf.paper import FIGURES
+
+    own = FIGURES["bias"]["trials"]  # the study names its own number of design seeds
+    assert notebook.figure_name("bias", {"trials": own, "seed": 100}) == "bias"
+    assert notebook.figure_name("bias", {"trials": own + 1, "seed": 100}) == f"bias-trials{own + 1}"
