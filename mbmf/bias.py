@@ -148,8 +148,9 @@ CONTACT_GAP = 0.01
 HELD_STEPS = 10
 """A policy is held at an obstacle when the mass is at it for this many of the 50 states
 (0.5 s) or more: the best policies graze obstacle 0 for 3-5 states on their way round it."""
-GOAL_RADIUS = 0.1
-"""A final position within this many metres of the goal has reached it."""
+GOAL_RADIUS = 0.2
+"""A final position within this many metres of the goal has reached it (the start is 1.3 m
+from the goal; policies within 5% of the optimum end 0.04-0.13 m from it)."""
 
 
 def point_mass_outcomes(frame: pd.DataFrame) -> pd.DataFrame:
@@ -166,7 +167,8 @@ def point_mass_outcomes(frame: pd.DataFrame) -> pd.DataFrame:
     Returns:
         One row per trial: ``label``, ``model`` (``"-"`` for MF and random search), ``seed``,
         ``best_cost``, ``steps_at_0``, ``steps_at_1``, ``steps_at_2`` (states of the 51 at
-        each obstacle), ``goal_distance`` (m, at the end) and ``outcome``.
+        each obstacle), ``final_x``, ``final_y`` and ``goal_distance`` (m, at the end) and
+        ``outcome``.
     """
     from mbmf.envs.point_mass import POINT_MASS_GOAL, POINT_MASS_OBSTACLES, POINT_MASS_RADIUS
     from mbmf.models.simulator import SimulatorDynamics
@@ -174,7 +176,8 @@ def point_mass_outcomes(frame: pd.DataFrame) -> pd.DataFrame:
 
     frame = frame[frame["task"] == "point-mass"]
     steps = [f"steps_at_{i}" for i in range(len(POINT_MASS_OBSTACLES))]
-    columns = ["label", "model", "seed", "best_cost", *steps, "goal_distance", "outcome"]
+    columns = ["label", "model", "seed", "best_cost", *steps, "final_x", "final_y"]
+    columns += ["goal_distance", "outcome"]
     if frame.empty:
         return pd.DataFrame(columns=columns)
     best = frame.loc[frame.groupby("key")["cost"].idxmin()].sort_values(["label", "model", "seed"])
@@ -197,6 +200,8 @@ def point_mass_outcomes(frame: pd.DataFrame) -> pd.DataFrame:
             "seed": best["seed"].to_numpy(),
             "best_cost": best["cost"].to_numpy(),
             **{name: at[:, i] for i, name in enumerate(steps)},
+            "final_x": xy[:, -1, 0],
+            "final_y": xy[:, -1, 1],
             "goal_distance": to_goal,
             "outcome": outcome,
         }

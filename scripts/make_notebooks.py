@@ -472,7 +472,7 @@ def notebooks(trials: int) -> dict[str, list]:
             "system (`mbmf.bias.point_mass_outcomes`): *held at obstacle 0* if the mass rests "
             "against that cylinder for 10 of the 50 steps or more (the failure of a model "
             "blind to the obstacles: pushing straight at the goal), else *goal* if it ends "
-            "within 0.1 m of the goal. Trials per outcome, and the mean number of states "
+            "within 0.2 m of the goal. Trials per outcome, and the mean number of states "
             "the mass spends at obstacle 0:"
         ),
         new_code_cell(
