@@ -153,11 +153,12 @@ GOAL_RADIUS = 0.2
 from the goal; policies within 5% of the optimum end 0.04-0.13 m from it)."""
 
 
-def point_mass_outcomes(frame: pd.DataFrame) -> pd.DataFrame:
-    """What the best policy of each point-mass trial does on the true system.
+def point_mass_outcomes(frame: pd.DataFrame, policy: str = "best") -> pd.DataFrame:
+    """What the best (or the last) policy of each point-mass trial does on the true system.
 
-    The best policy (lowest real cost of the trial) is run in the true simulator from the
-    start. Its ``outcome`` is ``"held at obstacle 0"`` (1, 2) if the mass is at that cylinder
+    The best policy (lowest real cost of the trial; ``policy="last"``: the policy of its last
+    iteration, where the method's search ended) is run in the true simulator from the start.
+    Its ``outcome`` is ``"held at obstacle 0"`` (1, 2) if the mass is at that cylinder
     (within :data:`CONTACT_GAP`) for :data:`HELD_STEPS` states or more, else ``"goal"`` if it
     ends within :data:`GOAL_RADIUS` of the goal, else ``"elsewhere"``. Held at obstacle 0,
     the cylinder right in front of the start, is the failure of a model blind to the
@@ -166,9 +167,9 @@ def point_mass_outcomes(frame: pd.DataFrame) -> pd.DataFrame:
 
     Returns:
         One row per trial: ``label``, ``model`` (``"-"`` for MF and random search), ``seed``,
-        ``best_cost``, ``steps_at_0``, ``steps_at_1``, ``steps_at_2`` (states of the 51 at
-        each obstacle), ``final_x``, ``final_y`` and ``goal_distance`` (m, at the end) and
-        ``outcome``.
+        ``cost`` (the real cost of the policy run), ``steps_at_0``, ``steps_at_1``,
+        ``steps_at_2`` (states of the 51 at each obstacle), ``final_x``, ``final_y``,
+        ``goal_distance`` (m, at the end) and ``outcome``.
     """
     from mbmf.envs.point_mass import POINT_MASS_GOAL, POINT_MASS_OBSTACLES, POINT_MASS_RADIUS
     from mbmf.models.simulator import SimulatorDynamics
@@ -176,11 +177,18 @@ def point_mass_outcomes(frame: pd.DataFrame) -> pd.DataFrame:
 
     frame = frame[frame["task"] == "point-mass"]
     steps = [f"steps_at_{i}" for i in range(len(POINT_MASS_OBSTACLES))]
-    columns = ["label", "model", "seed", "best_cost", *steps, "final_x", "final_y"]
+    columns = ["label", "model", "seed", "cost", *steps, "final_x", "final_y"]
     columns += ["goal_distance", "outcome"]
     if frame.empty:
         return pd.DataFrame(columns=columns)
-    best = frame.loc[frame.groupby("key")["cost"].idxmin()].sort_values(["label", "model", "seed"])
+    if policy not in ("best", "last"):
+        raise ValueError(f"policy must be 'best' or 'last'; got {policy!r}")
+    rows = (
+        frame.groupby("key")["cost"].idxmin()
+        if policy == "best"
+        else frame.groupby("key")["iteration"].idxmax()
+    )
+    best = frame.loc[rows].sort_values(["label", "model", "seed"])
     task, oracle = make_task("point-mass"), SimulatorDynamics("point-mass", name="oracle")
     thetas = np.array(best["theta"].tolist(), float)
     noise = np.zeros((task.horizon, 1, oracle.state_dim))
@@ -198,7 +206,7 @@ def point_mass_outcomes(frame: pd.DataFrame) -> pd.DataFrame:
             "label": best["label"].to_numpy(),
             "model": np.where(best["method"].isin(["mf", "random"]), "-", best["model"]),
             "seed": best["seed"].to_numpy(),
-            "best_cost": best["cost"].to_numpy(),
+            "cost": best["cost"].to_numpy(),
             **{name: at[:, i] for i, name in enumerate(steps)},
             "final_x": xy[:, -1, 0],
             "final_y": xy[:, -1, 1],

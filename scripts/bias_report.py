@@ -12,8 +12,9 @@ docs/method.md and the issue's note:
   ``|J_L - J|`` where the methods went), MBMF - MB paired on the same seeds, and how many
   trials end within 5% of the task's optimum (the stored :func:`mbmf.paper.optimal_policy`
   of the shown set: 21.30 on the point mass, 18.46 on the arm);
-* on the point mass, where each trial's best policy takes the mass
-  (:func:`mbmf.bias.point_mass_outcomes`: held at obstacle 0, at the goal, elsewhere).
+* on the point mass, where each trial's best policy and its last iteration's policy take
+  the mass (:func:`mbmf.bias.point_mass_outcomes`: held at obstacle 0, at the goal,
+  elsewhere).
 """
 
 from __future__ import annotations
@@ -65,9 +66,9 @@ def task_table(frame: pd.DataFrame, optimum: float) -> str:
     return "\n".join(lines)
 
 
-def outcome_table(frame: pd.DataFrame) -> str:
+def outcome_table(frame: pd.DataFrame, policy: str) -> str:
     """The point mass's outcomes per method and model, as Markdown."""
-    outcomes = bias.point_mass_outcomes(frame)
+    outcomes = bias.point_mass_outcomes(frame, policy)
     counts = bias.outcome_counts(outcomes)
     steps = outcomes.groupby(["label", "model"])["steps_at_0"].mean()
     cols = list(counts.columns)
@@ -109,7 +110,9 @@ def main() -> None:
         print(f"### {task} ({configs[0].iterations} iterations, optimum {optimum:.2f})\n")
         print(task_table(frame, optimum) + "\n")
         if task == "point-mass":
-            print(outcome_table(frame) + "\n")
+            for policy in ("best", "last"):
+                print(f"Outcomes of the {policy} policy of each trial:\n")
+                print(outcome_table(frame, policy) + "\n")
 
 
 if __name__ == "__main__":

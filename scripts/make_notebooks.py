@@ -468,8 +468,9 @@ def notebooks(trials: int) -> dict[str, list]:
             "    print(table.round(2).to_string(index=False))"
         ),
         new_markdown_cell(
-            "On the point mass, where each trial's best policy takes the mass on the true "
-            "system (`mbmf.bias.point_mass_outcomes`): *held at obstacle 0* if the mass rests "
+            "On the point mass, where each trial's best policy, and the policy of its last "
+            "iteration (where the method's search ended), take the mass on the true system "
+            "(`mbmf.bias.point_mass_outcomes`): *held at obstacle 0* if the mass rests "
             "against that cylinder for 10 of the 50 steps or more (the failure of a model "
             "blind to the obstacles: pushing straight at the goal), else *goal* if it ends "
             "within 0.2 m of the goal. Trials per outcome, and the mean number of states "
@@ -477,12 +478,14 @@ def notebooks(trials: int) -> dict[str, list]:
         ),
         new_code_cell(
             'if "point-mass" in p["tasks"]:\n'
-            "    outcomes = bias.point_mass_outcomes(frame)\n"
-            "    counts = bias.outcome_counts(outcomes)\n"
-            '    counts["mean steps at obstacle 0"] = (\n'
-            '        outcomes.groupby(["label", "model"])["steps_at_0"].mean().round(1)\n'
-            "    )\n"
-            "    print(counts.to_string())"
+            '    for policy in ("best", "last"):\n'
+            "        outcomes = bias.point_mass_outcomes(frame, policy)\n"
+            "        counts = bias.outcome_counts(outcomes)\n"
+            '        counts["mean steps at obstacle 0"] = (\n'
+            '            outcomes.groupby(["label", "model"])["steps_at_0"].mean().round(1)\n'
+            "        )\n"
+            '        print(f"the {policy} policy of each trial:")\n'
+            '        print(counts.to_string(), end="\\n\\n")'
         ),
         new_code_cell(
             'fig = bias.bias_figure(frame, p["tasks"])\nplots.save(fig, bias.figure_name(p))\nfig'

@@ -125,7 +125,14 @@ def test_outcomes_find_the_mass_held_at_obstacle_0_and_at_the_goal():
     out = bias.point_mass_outcomes(frame).set_index("label")
     assert out.loc["MB", "outcome"] == "held at obstacle 0"
     assert out.loc["MB", "steps_at_0"] >= bias.HELD_STEPS and out.loc["MB", "goal_distance"] > 1
-    assert out.loc["MB", "best_cost"] == J["straight"]
+    assert out.loc["MB", "cost"] == J["straight"]
+    last = bias.point_mass_outcomes(frame, policy="last").set_index("label")
+    assert last.loc["MB", "cost"] == J["straight"] and last.loc["MF", "cost"] == J["ref"]
+    first_wins = frame.assign(iteration=frame["iteration"].to_numpy()[::-1])  # best comes first
+    last = bias.point_mass_outcomes(first_wins, policy="last").set_index("label")
+    assert last.loc["MB", "cost"] == 84.5 and last.loc["MB", "outcome"] == "elsewhere"
+    with pytest.raises(ValueError, match="policy must be"):
+        bias.point_mass_outcomes(frame, policy="first")
     assert out.loc["MF", "outcome"] == "goal" and out.loc["MF", "model"] == "-"
     assert 0 < out.loc["MF", "steps_at_0"] < bias.HELD_STEPS
     assert out.loc["MF", "goal_distance"] == pytest.approx(0.035, abs=0.001)  # its docs
