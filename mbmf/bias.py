@@ -57,7 +57,7 @@ BIAS_SEEDS = 100
 BIAS_TRIALS = 20
 """The study's size: design seeds 100-119. Issue 14 asks for 20-30 seeds within about 3 hours
 on 2 cores, and 20 if 30 cost more: at the paper preset a seed of both tasks costs about
-1600 core-s on an AVX2 machine (docs/method.md), so 30 seeds would take 7 hours there."""
+2250 core-s on an AVX2 machine (docs/method.md), so 30 seeds would take 9 hours there."""
 
 
 def bias_configs(

@@ -743,8 +743,9 @@ def _bias_status(store, settings: dict, stored) -> set[str]:
         rows: dict[str, list[int]] = {}
         for c in configs:
             row = rows.setdefault(c.label if not c.uses_model else f"{c.label} | {c.model}", [0, 0])
-            row[store.key(c) in have] += 1
-            if store.key(c) not in have:
+            stored_ = store.key(c) in have
+            row[stored_] += 1
+            if not stored_:
                 complete.discard(c.seed)
         print(f"  {task}:")
         for name, (missing, done) in rows.items():
