@@ -140,3 +140,38 @@ def test_outcomes_find_the_mass_held_at_obstacle_0_and_at_the_goal():
     assert counts.loc[("MB", "obstacle-blind"), "held at obstacle 0"] == 1
     assert counts.loc[("MF", "-"), "goal"] == 1 and counts.to_numpy().sum() == 2
     assert bias.point_mass_outcomes(frame[frame["task"] == "arm-push"]).empty
+
+
+def test_surface_check_replays_the_last_proposal_of_an_mbmf_trial():
+    """scripts/bias_surface_check.py fits the last iteration's response surface again from a
+    stored trial: its acquisition proposes exactly the stored policy, and it reads the real
+    cost, the prior and the surface at the policies it is given (the obstacle-blind prior is
+    exact at the reference policy, which touches no cylinder)."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    from mbmf.config import Config
+    from mbmf.envs.point_mass import REFERENCE_THETA
+    from mbmf.loop import run_trial
+    from mbmf.task import make_task, rollout
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "bias_surface_check.py"
+    spec = importlib.util.spec_from_file_location("bias_surface_check", path)
+    check = importlib.util.module_from_spec(spec)
+    sys.modules["bias_surface_check"] = check
+    spec.loader.exec_module(check)
+
+    settings = {**_TINY, "iterations": 3, "polish": 30}
+    config = Config(
+        task="point-mass", method="mbmf", F=10, model="obstacle-blind", seed=100, **settings
+    )
+    result = run_trial(config)
+    rows = {r["policy"]: r for r in check.check_trial(config, result, REFERENCE_THETA)}
+    assert rows["proposal"]["replay_gap"] == 0.0
+    assert rows["proposal"]["J"] == pytest.approx(result.records[-1].cost, rel=1e-9)
+    task = make_task("point-mass")
+    assert rows["optimum"]["J"] == pytest.approx(rollout(task, REFERENCE_THETA).cost, rel=1e-9)
+    assert rows["optimum"]["J_L"] == pytest.approx(rows["optimum"]["J"], rel=1e-6)
+    assert rows["best"]["J"] == pytest.approx(min(r.cost for r in result.records), rel=1e-9)
+    assert np.isfinite([rows[k]["log_ei"] for k in rows]).all()
