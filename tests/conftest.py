@@ -27,6 +27,31 @@ TINY = dict(
 other sizes says which, e.g. ``dict(TINY, iterations=3)``."""
 
 
+def record(iteration: int, cost: float, best_cost: float, **fields):
+    """A fabricated :class:`~mbmf.loop.IterationRecord` of a made-up trial: the given values,
+    no model cost (NaN), no refit, no timings; ``fields`` set any other field (``phase``
+    defaults to ``"init"`` at iteration 0, else ``"bo"``; ``theta`` to eight zeros)."""
+    from mbmf.loop import IterationRecord
+
+    base = dict(
+        iteration=iteration,
+        phase="init" if iteration == 0 else "bo",
+        theta=(0.0,) * 8,
+        cost=cost,
+        best_cost=best_cost,
+        model_cost=float("nan"),
+        model_cost_se=float("nan"),
+        model_refit=False,
+        diverged=False,
+        n_transitions=0,
+        t_model=0.0,
+        t_surface=0.0,
+        t_acquisition=0.0,
+        t_rollout=0.0,
+    )
+    return IterationRecord(**{**base, **fields})
+
+
 def toy_transitions(rng: np.random.Generator, n: int = 200) -> Transitions:
     """A smooth 4-D system with 2 actions (double-integrator-like with a nonlinearity)."""
     S = rng.normal(size=(n, 4))

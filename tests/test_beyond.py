@@ -12,14 +12,14 @@ from mbmf import notebook, plots
 from mbmf.analysis import beyond_table
 from mbmf.cli import main
 from mbmf.config import Config, ConfigError
-from mbmf.loop import IterationRecord, TrialResult, run_trial
+from mbmf.loop import TrialResult, run_trial
 from mbmf.model_cost import ModelCost, draw_common_noise
 from mbmf.models import make_model
 from mbmf.results import ResultStore, comparable, config_key, method_slug, results_frame
 from mbmf.surface import ParticleCovariance, ResponseSurface
 from mbmf.task import make_task, rollout
 from mbmf.types import Transitions
-from tests.conftest import TINY
+from tests.conftest import TINY, record
 
 LO, HI = -np.ones(3), np.ones(3)
 
@@ -283,44 +283,14 @@ def test_distribution_prior_changes_the_trial_where_the_particles_spread():
 
 
 # ------------------------------------------------------------------ the table and figure
-_UNUSED = dict(
-    model_cost=float("nan"),
-    model_cost_se=float("nan"),
-    diverged=False,
-    n_transitions=0,
-    t_model=0.0,
-    t_surface=0.0,
-    t_acquisition=0.0,
-    t_rollout=0.0,
-)
-
-
 def _fabricated(cfg: Config, final: float, refits: list[bool]) -> TrialResult:
     """A trial of ``cfg`` whose best cost falls linearly from ``final + 10`` to ``final``
     over its iterations, refitted after the iterations where ``refits`` says so."""
-    records = [
-        IterationRecord(
-            **_UNUSED,
-            iteration=0,
-            phase="init",
-            theta=(0.0,),
-            cost=final + 10,
-            best_cost=final + 10,
-            model_refit=cfg.uses_model,
-        )
-    ]
+    records = [record(0, final + 10, final + 10, theta=(0.0,), model_refit=cfg.uses_model)]
     for it in range(1, cfg.iterations + 1):
         best = final + 10 * (1 - it / cfg.iterations)
         records.append(
-            IterationRecord(
-                **_UNUSED,
-                iteration=it,
-                phase=cfg.method,
-                theta=(float(it),),
-                cost=best,
-                best_cost=best,
-                model_refit=refits[it - 1],
-            )
+            record(it, best, best, phase=cfg.method, theta=(float(it),), model_refit=refits[it - 1])
         )
     return TrialResult(config=cfg, records=records)
 

@@ -14,8 +14,9 @@ from mbmf import analysis, paper, plots
 from mbmf.config import Config
 from mbmf.envs import point_mass as pm
 from mbmf.envs.arm_push import REFERENCE_THETA as ARM_THETA
-from mbmf.loop import IterationRecord, TrialResult
+from mbmf.loop import TrialResult
 from mbmf.results import results_frame
+from tests.conftest import record
 
 _METHODS = {"MF": ("mf", {}), "MB": ("mb", {}), "Random": ("random", {})}
 
@@ -31,32 +32,13 @@ def _config(task: str, label: str, seed: int) -> Config:
     return Config(task=task, method=method, seed=seed, iterations=25, **extra)
 
 
-def _record(iteration: int, cost: float, best: float, theta=(0.0,) * 8) -> IterationRecord:
-    return IterationRecord(
-        iteration=iteration,
-        phase="init" if iteration == 0 else "bo",
-        theta=tuple(float(x) for x in theta),
-        cost=cost,
-        best_cost=best,
-        model_cost=float("nan"),
-        model_cost_se=float("nan"),
-        model_refit=False,
-        diverged=False,
-        n_transitions=0,
-        t_model=0.0,
-        t_surface=0.0,
-        t_acquisition=0.0,
-        t_rollout=0.0,
-    )
-
-
 def _trial(task: str, label: str, seed: int, costs, thetas=None) -> TrialResult:
     """A trial whose executions cost ``costs``: two initial policies, then one per iteration."""
     thetas = [(float(i),) * 8 for i in range(len(costs))] if thetas is None else thetas
     records, best = [], np.inf
     for i, (c, th) in enumerate(zip(costs, thetas, strict=True)):
         best = min(best, c)
-        records.append(_record(max(0, i - 1), float(c), float(best), th))
+        records.append(record(max(0, i - 1), float(c), float(best), theta=tuple(map(float, th))))
     return TrialResult(config=_config(task, label, seed), records=records)
 
 
