@@ -247,20 +247,21 @@ FIGURES: dict[str, dict] = {
     "presets": {"version": "0.1.0", "compare": "fast", "seed": 0},
     "beyond": {**_V, "seed": 0, "refit_z": 5},
     "bias": {
-        "version": "0.1.0",
-        "preset": "revised",
+        "version": "0.3.0",
+        "preset": "paper",
         "tasks": ("point-mass", "arm-push"),
         "seed": 100,
-        "trials": 3,
+        "trials": 10,
     },
 }
 """The paper's settings of each figure, and the result set (``version``) it shows. The
 number of trials is the paper's 30 (:data:`PAPER_TRIALS`) unless named: a
 study of ours that is not the paper's, such as ``bias`` on the design seeds, names its own,
-which ``mbmf reproduce`` uses instead. ``presets`` and ``bias`` show version 0.1.0's sets (the
-fast preset against the paper's settings; the model-bias study at the ``revised`` settings,
-0.2.0's defaults): neither is recomputed at 0.2.0 (each would cost hours; the README,
-"Result sets")."""
+which ``mbmf reproduce`` uses instead. ``presets`` shows version 0.1.0's set (the fast
+preset against the paper's settings), not recomputed later. ``bias`` shows the model-bias
+study at 0.3.0 on the first ten of its twenty design seeds (100-109, every one stored), while
+the other ten are computed in blocks (:data:`mbmf.bias.BIAS_TRIALS`; the README, "Result
+sets"); it names 0.3.0 so that a later version's shown set does not make it a computation."""
 
 
 # ------------------------------------------------------------------ the optimal policy

@@ -15,6 +15,8 @@ docs/method.md and the issue's note:
 * on the point mass, where each trial's best policy and its last iteration's policy take
   the mass (:func:`mbmf.bias.point_mass_outcomes`: held at obstacle 0, at the goal,
   elsewhere).
+
+and last the compute of those trials (the sum of their ``compute_seconds``).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from mbmf import bias
 from mbmf.config import preset_settings
 from mbmf.paper import PAPER, SHOWN_VERSION, optimal_policy
 from mbmf.results import ResultStore, results_frame
+from mbmf.sweep import compute_seconds
 
 
 def complete_seeds(store: ResultStore, settings: dict, first: int, stop: int) -> list[int]:
@@ -100,12 +103,15 @@ def main() -> None:
         raise SystemExit("no seed of the study is complete (mbmf status shows what is stored)")
     print(f"result set {store.version}, {a.preset} preset, design seeds {seeds[0]}-{seeds[-1]} "
           f"({len(seeds)} seeds)\n")  # fmt: skip
+    seconds = 0.0
     for task in PAPER:
         configs = [c for s in seeds for c in bias.bias_configs(task, trials=1, seed=s, **settings)]
         missing = store.missing(configs)
         if missing:
             raise SystemExit(f"{len(missing)} trial(s) of {task} are not stored, e.g. {missing[0]}")
-        frame = results_frame([store.load(c) for c in configs])
+        trials = [store.load(c) for c in configs]
+        seconds += sum(compute_seconds(t) for t in trials)
+        frame = results_frame(trials)
         optimum = optimal_policy(task, store=ResultStore(version=SHOWN_VERSION)).cost
         print(f"### {task} ({configs[0].iterations} iterations, optimum {optimum:.2f})\n")
         print(task_table(frame, optimum) + "\n")
@@ -113,6 +119,8 @@ def main() -> None:
             for policy in ("best", "last"):
                 print(f"Outcomes of the {policy} policy of each trial:\n")
                 print(outcome_table(frame, policy) + "\n")
+    print(f"Compute of these trials: {seconds / 3600:.2f} core-hours (the sum of their "
+          f"compute_seconds), {seconds / len(seeds):.0f} core-seconds a seed")  # fmt: skip
 
 
 if __name__ == "__main__":

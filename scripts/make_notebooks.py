@@ -491,16 +491,24 @@ def notebooks(trials: int) -> dict[str, list]:
             'fig = bias.bias_figure(frame, p["tasks"])\nplots.save(fig, bias.figure_name(p))\nfig'
         ),
         new_markdown_cell(
-            "**What it shows** (the committed results: the `revised` preset, design seeds "
-            "100-102, so the direction only; docs/method.md has the paired differences). With "
-            "the true simulator MB and MBMF both reach the optimum. With a simulator of known "
-            "bias MB ends as far from the optimum as the bias takes it: on the point mass the "
-            "obstacle-blind model drives it into the cylinder next to the start, where it "
-            "stays; on the arm its final cost grows with the bias of the box's mass or "
-            "friction. MBMF corrects the prior with the real costs and ends near the optimum "
-            "with every one of these models: the paper's claim, in the controlled case. With "
-            "the learned GPs MB beats MF and random search on both tasks, and MBMF does not "
-            "beat MB."
+            "**What it shows** (the committed results: 0.3.0's paper preset, design seeds "
+            "100-109, the first ten of the study's twenty; `python scripts/bias_report.py "
+            "--trials 10` prints these tables with the paired differences). With the true "
+            "simulator MB and MBMF both reach the optimum (point mass 21.70 and 21.37, arm "
+            "18.38 and 18.39, against 21.30 and 18.46 found by a large search). With a simulator "
+            "of known bias MB ends as far from the optimum as the bias takes it: on the point "
+            "mass the obstacle-blind model drives its last policy into the cylinder next to the "
+            "start in 10 of 10 trials (59.23); on the arm its final cost grows with the bias of "
+            "the box's mass or friction (19.4-19.6 at half, 24.8-24.9 at twice). MBMF corrects "
+            "the prior with the real costs: -33.30 ± 5.37 against MB with the obstacle-blind "
+            "model and -5.5 to -5.7 with the box's mass or friction doubled, within 5% of the "
+            "arm's optimum in 36 of its 40 trials with a biased box: the paper's claim, in the "
+            "controlled case. On the point mass it does not reach the optimum (25.92): its "
+            "response surface, a stationary GP of the residual `J - J_L`, cannot keep 'exact in "
+            "free space' and 'wrong at contact' apart, and puts the optimum 23 above its cost "
+            "(docs/method.md, `scripts/bias_surface_check.py`). With the learned GPs MB beats MF "
+            "and random search on both tasks, and MBMF does not beat MB (+2.48 ± 1.93 point "
+            "mass, +2.23 ± 3.01 arm)."
         ),
     ]
     nbs["beyond"] = [

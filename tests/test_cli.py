@@ -889,23 +889,29 @@ def test_sigterm_shuts_the_worker_processes_down(tmp_path):
 
 
 def test_reproduce_keeps_a_study_notebooks_own_preset_and_trials():
-    # The bias study runs at the revised preset on 3 design seeds: reproducing the paper set
-    # (preset "paper", 30 trials) must not re-run it at the paper's settings.
+    # The bias study names its own trials (10 design seeds), preset and result set:
+    # reproducing the paper set (30 trials) or another preset must not re-run it with those.
+    from mbmf.paper import FIGURES
     from mbmf.reproduce import notebook_parameters
 
-    wanted = {"trials": 30, "jobs": 2, "preset": "paper", "version": mbmf.__version__}
-    assert notebook_parameters("bias", wanted) == {
-        "trials": 3,
-        "jobs": 2,
-        "preset": "revised",
-        "version": "0.1.0",
+    study = FIGURES["bias"]
+    wanted = {"trials": 30, "jobs": 2, "preset": "fast", "version": "0.2.0"}
+    assert {k: study[k] for k in ("trials", "preset", "version")} != {
+        k: wanted[k] for k in ("trials", "preset", "version")
     }
+    assert notebook_parameters("bias", wanted) == {
+        "trials": study["trials"],
+        "jobs": 2,
+        "preset": study["preset"],
+        "version": study["version"],
+    }
+    wanted = {"trials": 30, "jobs": 2, "preset": "paper", "version": mbmf.__version__}
     assert notebook_parameters("fig1", wanted) == wanted
     assert notebook_parameters("bias", {"jobs": 2}) == {"jobs": 2}  # --no-sweep: its own
     # A notebook that shows another result set than the shown one (presets: 0.1.0's, which
     # holds its fast preset) keeps it when the shown set is reproduced, and follows an
     # explicit other version.
-    from mbmf.paper import FIGURES, SHOWN_VERSION
+    from mbmf.paper import SHOWN_VERSION
 
     assert FIGURES["presets"]["version"] != SHOWN_VERSION
     shown = {"trials": 30, "jobs": 2, "version": SHOWN_VERSION}

@@ -183,7 +183,7 @@ def test_results_computes_missing_and_then_loads(tmp_path):
 
 
 def test_results_read_a_released_set_and_never_compute_into_it(tmp_path):
-    """A result set of another version (the 0.1.0 set, which `presets` and `bias` show) is read
+    """A result set of another version (the 0.1.0 set, which `presets` shows) is read
     with the settings that version gave the preset; a trial missing from it is an error
     that says how to get this version's set, and nothing is computed or stored."""
     from mbmf.config import preset_settings
