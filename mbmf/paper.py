@@ -251,7 +251,7 @@ FIGURES: dict[str, dict] = {
         "preset": "paper",
         "tasks": ("point-mass", "arm-push"),
         "seed": 100,
-        "trials": 10,
+        "trials": 20,
     },
 }
 """The paper's settings of each figure, and the result set (``version``) it shows. The
@@ -259,9 +259,9 @@ number of trials is the paper's 30 (:data:`PAPER_TRIALS`) unless named: a
 study of ours that is not the paper's, such as ``bias`` on the design seeds, names its own,
 which ``mbmf reproduce`` uses instead. ``presets`` shows version 0.1.0's set (the fast
 preset against the paper's settings), not recomputed later. ``bias`` shows the model-bias
-study at 0.3.0 on the first ten of its twenty design seeds (100-109, every one stored), while
-the other ten are computed in blocks (:data:`mbmf.bias.BIAS_TRIALS`; the README, "Result
-sets"); it names 0.3.0 so that a later version's shown set does not make it a computation."""
+study at 0.3.0 on its twenty design seeds (100-119, :data:`mbmf.bias.BIAS_TRIALS`; the
+README, "Result sets"); it names 0.3.0 so that a later version's shown set does not make it
+a computation."""
 
 
 # ------------------------------------------------------------------ the optimal policy

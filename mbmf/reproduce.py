@@ -115,7 +115,7 @@ def _taking_a_preset(notebooks: list[Path], preset: str) -> list[Path]:
 def notebook_parameters(stem: str, wanted: dict) -> dict:
     """The parameters ``mbmf reproduce`` gives notebook ``stem``: ``wanted``, except that a
     study of ours with its own settings in :data:`mbmf.paper.FIGURES` (one that names its
-    number of trials, e.g. ``bias``: 0.3.0's paper preset on 10 design seeds) keeps its own
+    number of trials, e.g. ``bias``: 0.3.0's paper preset on 20 design seeds) keeps its own
     trials, preset and result set, whatever those of the paper set; and a notebook that
     shows another result set than :data:`mbmf.paper.SHOWN_VERSION` (``presets``: 0.1.0's,
     which holds its fast preset) keeps it when the shown set is reproduced."""

@@ -889,7 +889,7 @@ def test_sigterm_shuts_the_worker_processes_down(tmp_path):
 
 
 def test_reproduce_keeps_a_study_notebooks_own_preset_and_trials():
-    # The bias study names its own trials (10 design seeds), preset and result set:
+    # The bias study names its own trials (20 design seeds), preset and result set:
     # reproducing the paper set (30 trials) or another preset must not re-run it with those.
     from mbmf.paper import FIGURES
     from mbmf.reproduce import notebook_parameters
