@@ -650,6 +650,19 @@ def machine_info() -> dict:
     }
 
 
+def jl_particle_runs(kind: str, sparse: bool, version: str | None = None) -> list[tuple[str, int]]:
+    """The ``J_L`` measurements of a dynamics model of ``kind``: ``(name, particles)`` at the
+    paper preset's particles of ``version`` (default: this version) and, for the sparse
+    model, also at the fast preset's when they differ (version 0.1.0: 20 and 8; since
+    0.3.0 both presets use 4, so one run)."""
+    paper = Config(**preset_settings("paper", version)).n_particles
+    fast = Config(**preset_settings("fast", version)).n_particles
+    runs = [(kind, paper)]
+    if sparse and fast != paper:
+        runs.append((f"{kind}, fast preset", fast))
+    return runs
+
+
 def run_benchmark(quick: bool = False, log=print) -> dict:
     """Run every part of the benchmark at the sizes :data:`FULL` (or :data:`QUICK`: the
     same measurements, smaller, the iterations at the fast preset only); returns the
@@ -671,10 +684,7 @@ def run_benchmark(quick: bool = False, log=print) -> dict:
             points = n if ind else min(n, sizes.exact_points)
             model = GPDynamics(max_points=points, restarts=0, max_iters=50, inducing=ind)
             model.fit(data, np.random.default_rng(0))
-            runs = [(kind, cfg.n_particles)]
-            if ind:  # the fast preset's particles, same model
-                runs.append((f"{kind}, fast preset", preset_settings("fast")["n_particles"]))
-            for name, n_particles in runs:
+            for name, n_particles in jl_particle_runs(kind, sparse=bool(ind)):
                 jl[name] = bench_jl(
                     point,
                     model,

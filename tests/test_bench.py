@@ -8,7 +8,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mbmf.bench import ExtendedPrecisionPosterior, bench_jl, bench_refit, collect, main
+from mbmf.bench import (
+    ExtendedPrecisionPosterior,
+    bench_jl,
+    bench_refit,
+    collect,
+    jl_particle_runs,
+    main,
+)
+from mbmf.config import Config
 from mbmf.models import GPDynamics
 from mbmf.models.gp import PREDICT_STAGES
 from mbmf.task import make_task
@@ -49,6 +57,18 @@ def test_bench_jl_reports_stages_round_off_and_the_zeroing(small_sparse):
     else:  # longdouble is float64 here: the comparison would mean nothing
         assert not set(keys) & set(r)
     assert 0.0 <= r["max_rel_diff"] < 1e-4
+
+
+def test_jl_runs_follow_each_versions_presets():
+    # Version 0.1.0's presets differed in their particles; 0.3.0's fast preset does not set
+    # them (it used to raise KeyError here, so `python -m mbmf.bench` failed at 0.3.0).
+    assert jl_particle_runs("sparse", sparse=True, version="0.1.0") == [
+        ("sparse", 20),
+        ("sparse, fast preset", 8),
+    ]
+    assert jl_particle_runs("exact", sparse=False, version="0.1.0") == [("exact", 20)]
+    assert jl_particle_runs("sparse", sparse=True, version="0.3.0") == [("sparse", 4)]
+    assert jl_particle_runs("sparse", sparse=True)[0] == ("sparse", Config().n_particles)
 
 
 def test_bench_refit_compares_both_fits_on_the_same_data():
