@@ -14,9 +14,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import matplotlib
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.ticker import MaxNLocator
 
 from mbmf.config import Config, Method
 from mbmf.paper import HEADLINE_F, PAPER
@@ -272,21 +275,39 @@ def _task_panels(frame: pd.DataFrame, task: str, ax, ax2) -> None:
         .mean()
         .reset_index()
     )
-    shades = dict(zip(models, np.linspace(0.35, 1.0, len(models)), strict=True))
+    # One colour per model (in the order of their bias, as on the left), one line style per
+    # method: MB solid, MBMF dashed; MF and random search in their own colours, dot-dashed.
+    colours = dict(
+        zip(
+            models,
+            matplotlib.colormaps["viridis"](np.linspace(0.0, 0.85, len(models))),
+            strict=True,
+        )
+    )
+    method_ls = {"MB": "-", f"MBMF (F={_F(table)})": "--"}
     for (label, model), g in curves.groupby(["label", "model"], sort=False):
-        kw = styles.get(label, {})
         if label in ("MF", "Random"):
+            kw = styles.get(label, {})
             ax2.plot(g["iteration"], g["best_cost"], color=kw.get("color"), ls="-.", label=label)
             continue
         ax2.plot(
-            g["iteration"], g["best_cost"], color=kw.get("color"), ls=kw.get("linestyle", "-"),
-            alpha=shades.get(model, 1.0), label=f"{label} | {model}",
-        )  # fmt: skip
+            g["iteration"],
+            g["best_cost"],
+            color=colours.get(model, "k"),
+            ls=method_ls.get(label, ":"),
+            lw=1.6,
+            label=f"_{label} | {model}",
+        )  # fmt: skip  (a label starting with "_" stays out of the legend)
+    handles, _ = ax2.get_legend_handles_labels()
+    handles += [Line2D([], [], color="0.3", ls=ls, label=lab) for lab, ls in method_ls.items()]
+    handles += [Line2D([], [], color=colours[m], lw=3, label=m) for m in models]
+    ax2.set_xlim(0, int(curves["iteration"].max()))
+    ax2.xaxis.set_major_locator(MaxNLocator(integer=True))  # iterations are whole numbers
     ax2.set_xlabel("Iteration")
     ax2.set_ylabel("Cost of the best policy so far (mean)")
     ax2.grid(alpha=0.3)
-    ax2.legend(frameon=False, fontsize=7, ncol=2)
-    ax2.set_title(f"{task}: learning curves per model")
+    ax2.legend(handles=handles, frameon=False, fontsize=7, ncol=2)
+    ax2.set_title(f"{task}: learning curves per model (colour) and method (line style)")
 
 
 def check(*, tasks, models, F, trials, seed, preset, jobs, version=None) -> dict:

@@ -60,6 +60,20 @@ def test_table_measures_bias_and_pairs_mbmf_with_mb(frame):
     assert by.loc[("MF", "-"), "n"] == 2 and np.isnan(by.loc[("MF", "-"), "bias"])
     fig = bias.bias_figure(frame, ["point-mass"])
     assert len(fig.axes) == 2
+    # The curves: one colour per model, MB solid and MBMF dashed; the legend names each
+    # model and each method once.
+    curves = {ln.get_label(): ln for ln in fig.axes[1].get_lines()}
+    models = sorted(set(table["model"]) - {"-"})
+    for model in models:
+        mb, mbmf = curves[f"_MB | {model}"], curves[f"_MBMF (F=1) | {model}"]
+        np.testing.assert_array_equal(mb.get_color(), mbmf.get_color())
+        assert (mb.get_linestyle(), mbmf.get_linestyle()) == ("-", "--")
+    colours = {tuple(np.atleast_1d(curves[f"_MB | {m}"].get_color())) for m in models}
+    assert len(colours) == len(models)
+    legend = [t.get_text() for t in fig.axes[1].get_legend().get_texts()]
+    references = [lab for lab in ("MF", "Random") if lab in set(table["label"])]
+    assert "MF" in references
+    assert sorted(legend) == sorted([*references, "MB", "MBMF (F=1)", *models])
 
 
 @pytest.mark.parametrize(
