@@ -175,6 +175,32 @@ def test_a_hyperparameter_at_a_bound_is_warned_under_best_only(caplog):
     assert not any("output 2" in r.getMessage() for r in caplog.records)
 
 
+def test_a_bound_is_warned_once_per_model_and_later_at_debug_level(caplog):
+    # A trial refits 20-25 times; the same hyperparameter at the same bound is one warning.
+    best = GPDynamics(refit="best")
+    noise_floor = np.array([1.0, 1.0, 1.0, 1.0, G._BEST_NOISE_BOUNDS[0]])
+    variance_cap = np.array([G._BEST_BOUNDS[0][1], 1.0, 1.0, 1.0, 0.1])
+    with caplog.at_level(logging.DEBUG, logger="mbmf.models.gp"):
+        best._log_at_bounds(0, noise_floor)
+        best._log_at_bounds(0, noise_floor)  # a later refit, the same bound: debug
+        best._log_at_bounds(1, noise_floor)  # another output: warned
+        best._log_at_bounds(0, variance_cap)  # another hyperparameter: warned
+    warned = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert warned == [
+        "GP output 0: noise = 0.0001 at its lower bound 0.0001",
+        "GP output 1: noise = 0.0001 at its lower bound 0.0001",
+        "GP output 0: signal variance = 10 at its upper bound 10",
+    ]
+    debug = [r.getMessage() for r in caplog.records if r.levelno == logging.DEBUG]
+    assert debug == ["GP output 0: noise = 0.0001 at its lower bound 0.0001"]
+    # A model unpickled from before the attribute existed warns as a new one.
+    state = dict(best.__dict__)
+    del state["_warned"]
+    restored = GPDynamics.__new__(GPDynamics)
+    restored.__setstate__(state)
+    assert restored._warned == set()
+
+
 @pytest.mark.parametrize(("inducing", "backend"), [(None, "gpy"), (30, "numpy")])
 def test_linear_mean_recovers_linear_dynamics(inducing, backend):
     """On exactly linear dynamics the linear mean is the whole model: predictions far

@@ -385,6 +385,7 @@ class GPDynamics:
             raise ValueError(f"restart_growth must be at least 0, got {restart_growth}")
         self.restart_growth = float(restart_growth)
         self._n_restarted: int | None = None  # transitions at the last all-starts fit
+        self._warned: set[tuple[int, int, str]] = set()  # (output, hyperparameter, bound)
         if fit_backend not in ("gpy", "numpy"):
             raise ValueError(f"fit_backend must be 'gpy' or 'numpy', got {fit_backend!r}")
         if refit not in ("warm", "best"):
@@ -587,6 +588,7 @@ class GPDynamics:
         state.setdefault("screen", 0)
         state.setdefault("restart_growth", 0.0)
         state.setdefault("_n_restarted", None)
+        state.setdefault("_warned", set())
         self.__dict__.update(state)
 
     @property
@@ -610,7 +612,9 @@ class GPDynamics:
         """Log the hyperparameters of output ``i`` that ended at a bound: a warning under
         ``refit="best"``, whose bounds should not hold an optimum, except a lengthscale at
         its upper bound (ARD switching an irrelevant input off, not a trap); debug level
-        otherwise and under ``"warm"`` (whose 0.1 bounds often hold one)."""
+        otherwise and under ``"warm"`` (whose 0.1 bounds often hold one). A model warns
+        once per output, hyperparameter and bound: the same one at the same bound in a later
+        refit of the trial is logged at debug level (a trial refits 20-25 times)."""
         D = h.size - 2
         (vlo, vhi), (llo, lhi), (nlo, nhi) = self.bounds
         names = ["signal variance", *[f"lengthscale {d}" for d in range(D)], "noise"]
@@ -623,7 +627,12 @@ class GPDynamics:
             if at_lo[j] or at_hi[j]:
                 side, b = ("lower", lo[j]) if at_lo[j] else ("upper", hi[j])
                 benign = at_hi[j] and 1 <= j <= D
-                (quiet if benign else warn).append(f"{name} = {v:.3g} at its {side} bound {b:g}")
+                seen = (i, j, side) in self._warned
+                if not benign and not seen and self.refit == "best":
+                    self._warned.add((i, j, side))
+                (quiet if benign or seen else warn).append(
+                    f"{name} = {v:.3g} at its {side} bound {b:g}"
+                )
         if warn and self.refit == "best":
             log.warning("GP output %d: %s", i, "; ".join(warn))
         elif warn or quiet:
