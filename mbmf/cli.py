@@ -489,10 +489,14 @@ def _run(args) -> int:
             f"stored {len(prefixes)} MB trial(s) too, the prefix of MB+MF (K={cfg.K}) "
             f"(new), in {display_path(store.path(prefixes[0]).parent)}"
         )
-    std = f"{np.std(finals, ddof=1):.2f}" if len(finals) > 1 else "nan"
+    spread = (
+        f" ± {np.std(finals, ddof=1):.2f} (mean ± std over {len(finals)} trials)"
+        if len(finals) > 1
+        else " (one trial)"
+    )
     print(
         f"{cfg.task} {cfg.label}: best cost after {cfg.iterations} iterations "
-        f"{np.mean(finals):.2f} ± {std} (mean ± std over {len(finals)} trials)"
+        f"{np.mean(finals):.2f}{spread}"
     )
     return 0
 

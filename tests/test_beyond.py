@@ -73,7 +73,9 @@ def test_command_line_takes_F_auto(tmp_path, capsys):
     common += ["--polish", "20", "--gp-max-points", "50", "--gp-restarts", "0"]
     args = ["run", *common, "--surface-restarts", "0", "--trials", "1", "--no-progress"]
     assert main([*args, "--F", "auto", "--results", str(results)]) == 0
-    assert "point-mass MBMF (F=auto): best cost after 2 iterations" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "point-mass MBMF (F=auto): best cost after 2 iterations" in out
+    assert out.rstrip().endswith("(one trial)") and "nan" not in out
     (cfg,) = ResultStore(results).configs()
     assert cfg.refit == "auto" and (results / "point-mass" / "mbmf-Fauto").is_dir()
     assert main([*args, "--F", "soon", "--results", str(results)]) == 2
