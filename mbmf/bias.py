@@ -296,8 +296,8 @@ def _task_panels(frame: pd.DataFrame, task: str, ax, ax2) -> None:
             color=colours.get(model, "k"),
             ls=method_ls.get(label, ":"),
             lw=1.6,
-            label=f"_{label} | {model}",
-        )  # fmt: skip  (a label starting with "_" stays out of the legend)
+            label=f"_{label} | {model}",  # a label starting with "_" stays out of the legend
+        )
     handles, _ = ax2.get_legend_handles_labels()
     handles += [Line2D([], [], color="0.3", ls=ls, label=lab) for lab, ls in method_ls.items()]
     handles += [Line2D([], [], color=colours[m], lw=3, label=m) for m in models]
