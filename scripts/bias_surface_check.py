@@ -49,6 +49,7 @@ def _surface_of_last_iteration(config: Config, records) -> tuple[TrialState, obj
 
 
 def check_trial(config: Config, result, theta_opt: np.ndarray) -> list[dict]:
+    """One row per policy read (optimum, best, proposal, replayed) of one stored trial."""
     records = result.records
     state, surface, it = _surface_of_last_iteration(config, records)
     replayed = state._maximise_acquisition(surface, it)
@@ -72,8 +73,8 @@ def check_trial(config: Config, result, theta_opt: np.ndarray) -> list[dict]:
     )
     true = np.asarray(true, float).reshape(len(thetas), -1).mean(axis=1)
     ell = float(np.ravel(surface.gp.kern.lengthscale)[0])
-    D = np.sqrt(((U[:, None, :] - surface.to_unit(np.stack(state.D2_theta))[None]) ** 2).sum(-1))
     data = np.stack(state.D2_theta)
+    D = np.sqrt(((U[:, None, :] - surface.to_unit(data)[None]) ** 2).sum(-1))
     residual = np.asarray(state.D2_cost) - np.asarray(state.J_L(data), float)
     off = np.abs(residual) > 1.0  # the prior wrong by more than 1: the mass met a cylinder
     rows = []
