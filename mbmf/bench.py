@@ -29,8 +29,9 @@ comparison alike:
 ``--quick`` measures the same at small sizes (:data:`QUICK`; the iterations at the fast preset
 only), in about a minute on two cores.
 
-``--trials [--candidate FIELD=VALUE ...] [--task T] [--seed S]`` runs whole MB and MBMF (F=1)
-trials instead, version :data:`BASELINE_VERSION`'s defaults against this version's (or the
+``--trials [--candidate FIELD=VALUE ...] [--baseline [FIELD=VALUE ...]] [--task T] [--seed S]``
+runs whole MB and MBMF (F=1) trials instead, version :data:`BASELINE_VERSION`'s defaults (or
+the baseline settings; ``--baseline`` alone: this version's) against this version's (or the
 candidate settings), one after the other on the same design seed, and breaks each down into
 the dynamics refits, the policy searches and the surface fits (:func:`bench_trials`).
 """
@@ -43,7 +44,7 @@ import json
 import platform
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +55,7 @@ from mbmf.config import Config, preset_settings
 from mbmf.loop import run_trial
 from mbmf.model_cost import ModelCost, draw_common_noise, reference_model_cost
 from mbmf.models import GPDynamics
+from mbmf.models import kernels as _kernels
 from mbmf.models.gp import PREDICT_STAGES, GPPredictor, floor_log_kernel, zero_tiny
 from mbmf.paths import figures_dir
 from mbmf.results import comparable
@@ -231,6 +233,7 @@ def bench_jl(
         # whose particles leave the data.
         **_box_policies(task, fast, plain, batch, min_time),
         **stage_times(fast, thetas, 5 if min_time >= 2.0 else 2),
+        **_native_pair(task, model, noise, thetas, fast, min_time),
     }
     if model.predictor.quadratic and np.finfo(np.longdouble).eps < np.finfo(float).eps:
         exact = ExtendedPrecisionPosterior(model)
@@ -239,6 +242,31 @@ def bench_jl(
         out["fast_vs_extended_precision"] = _max_rel(values[:n_ref], hp)
         out["longdouble_eps"] = float(np.finfo(np.longdouble).eps)
     return out
+
+
+def _native_pair(
+    task: Task,
+    model: GPDynamics,
+    noise: np.ndarray,
+    thetas: np.ndarray,
+    fast: ModelCost,
+    min_time: float,
+) -> dict:
+    """``J_L`` with the kernel's exp in numpy (``fast``) and in the compiled loops
+    (``Config.gp_kernels="native"``, the same posterior), timed side by side (ms per policy),
+    and their largest relative difference; empty where :mod:`mbmf._native` is not built."""
+    if _kernels.native is None:
+        return {}
+    other = copy.copy(model)
+    other.predictor = replace(model.predictor, kernels="native")
+    native = ModelCost(task, other, noise, cache=False)
+    t_numpy, t_native = _timeit_pair(lambda: fast(thetas), lambda: native(thetas), min_time)
+    return {
+        "jl_numpy_exp_ms": 1e3 * t_numpy / len(thetas),
+        "jl_native_ms": 1e3 * t_native / len(thetas),
+        "native_vs_numpy": _max_rel(native(thetas), fast(thetas)),
+        "native_path": _kernels.native.path(),
+    }
 
 
 def _box_policies(
@@ -712,6 +740,14 @@ def run_benchmark(quick: bool = False, log=print) -> dict:
                     f"{r['box_jl_ms']:.2f} ms, without zeroing {r['box_jl_no_flush_ms']:.2f} ms, "
                     f"identical: {r['box_flush_identical']}"
                 )
+                if "jl_native_ms" in r:
+                    log(
+                        f"  the kernel's exp compiled (gp_kernels='native', "
+                        f"{r['native_path']}): {r['jl_numpy_exp_ms']:.2f} -> "
+                        f"{r['jl_native_ms']:.2f} ms per policy "
+                        f"({r['jl_numpy_exp_ms'] / r['jl_native_ms']:.2f}x), max rel diff "
+                        f"{r['native_vs_numpy']:.1e}"
+                    )
                 if r["stages_total_ms"] > 1.1 * r["jl_fast_ms"]:
                     log(
                         f"  note: the stage timing ran {r['stages_total_ms'] / r['jl_fast_ms']:.2f}"
@@ -955,6 +991,23 @@ def _round_off_table(jl: dict) -> list[str]:
             + ("yes" if j["box_flush_identical"] else "**no**")
             + " |"
         )
+    native = {kind: j for kind, j in jl.items() if "jl_native_ms" in j}
+    if native:
+        lines += [
+            "",
+            "`J_L` with the kernel's exp in numpy (the default) and compiled "
+            '(`Config.gp_kernels="native"`, `mbmf/_native.c`), the same posterior, timed '
+            "side by side:",
+            "",
+            "| dynamics model | numpy exp (ms) | native (ms) | ratio | code path | max rel diff |",
+            "|---|---|---|---|---|---|",
+        ]
+        for kind, j in native.items():
+            lines.append(
+                f"| {kind} | {j['jl_numpy_exp_ms']:.2f} | {j['jl_native_ms']:.2f} | "
+                f"{j['jl_numpy_exp_ms'] / j['jl_native_ms']:.2f}x | {j['native_path']} | "
+                f"{j['native_vs_numpy']:.1e} |"
+            )
     return lines
 
 
@@ -1107,6 +1160,13 @@ def main(argv: list[str] | None = None) -> int:
         metavar="FIELD=VALUE",
         help="--trials: the candidate settings (default: this version's defaults)",
     )
+    parser.add_argument(
+        "--baseline",
+        nargs="*",
+        metavar="FIELD=VALUE",
+        help=f"--trials: the baseline settings (default: {BASELINE_VERSION}'s defaults); "
+        "given alone, this version's defaults",
+    )
     parser.add_argument("--seed", type=int, default=100, help="--trials: the (design) seed")
     parser.add_argument("--task", action="append", help="--trials: a task (repeatable)")
     args = parser.parse_args(argv)
@@ -1117,11 +1177,16 @@ def main(argv: list[str] | None = None) -> int:
             candidate = parse_settings(args.candidate) if args.candidate else CANDIDATE
         except ConfigError as err:
             parser.error(f"--candidate: {err}")
+        try:
+            baseline = None if args.baseline is None else parse_settings(args.baseline)
+        except ConfigError as err:
+            parser.error(f"--baseline: {err}")
         with threadpool_limits(limits=1, user_api="blas"):
             r = bench_trials(
                 tuple(args.task or ("point-mass", "arm-push")),
                 seed=args.seed,
                 candidate=candidate,
+                baseline=baseline,
                 log=lambda line: print(line, flush=True),
             )
         r["machine"] = machine_info()

@@ -132,6 +132,7 @@ KEYED_IF_CHANGED: dict[str, int | str] = {
     "gp_stop": "budget",
     "gp_screen": 0,
     "gp_restart_growth": 0,
+    "gp_kernels": "numpy",
 }
 """Fields added after results were first stored, each with the value every trial had before
 the field existed. A field enters a trial's store key (:func:`mbmf.results.config_key`) only
@@ -157,6 +158,9 @@ V02_SETTINGS: dict[str, int | str] = {"n_particles": 8, "gp_stop": "budget", "gp
 
 GP_STOP_RULES = ("budget", "progress")
 """The names of :data:`mbmf.models.gp.STOP_RULES` (``Config.gp_stop``)."""
+
+GP_KERNELS = ("numpy", "native")
+"""The values of ``Config.gp_kernels`` (:mod:`mbmf.models.kernels`)."""
 
 NEUTRAL: dict[str, int | str] = {"n_particles": 20, "direct_maxfun": 500, **KEYED_IF_CHANGED}
 """What a field a trial does not use is set to (:func:`_normalise_unused`): its version-0.1
@@ -373,6 +377,14 @@ class Config:
         ``GPDynamics(restart_growth=...)``). 0 (the 0.2 behaviour): every refit optimises all
         starts.""",
     )
+    gp_kernels: str = setting(
+        "numpy",
+        """How the dynamics GPs evaluate their kernel (the exp of the SE kernel in every
+        prediction of ``J_L`` and in the numpy fit's bound): ``"numpy"`` (the default) or
+        ``"native"``, the package's compiled, vectorised loops (``mbmf/_native.c``): 2-3x
+        faster than numpy's exp on CPUs without AVX-512, the same bits on every x86-64 CPU,
+        other round-off than ``"numpy"`` (:mod:`mbmf.models.kernels`, docs/performance.md).""",
+    )
     surface_bounds: str = setting(
         "standard",
         """Hyperparameter bounds of the response surface: ``"legacy"`` (the 0.1 bounds) or
@@ -464,6 +476,14 @@ class Config:
         _one_of(self, "gp_stop", GP_STOP_RULES)
         _at_least(self, "gp_screen", 0)
         _at_least(self, "gp_restart_growth", 0)
+        _one_of(self, "gp_kernels", GP_KERNELS)
+        if self.gp_kernels == "native":
+            from mbmf.models.kernels import require_native
+
+            try:
+                require_native()
+            except RuntimeError as err:
+                raise ConfigError(str(err)) from None
         _one_of(self, "surface_bounds", ("legacy", "standard"))
         _one_of(self, "surface_warp", ("none", "log"))
         _one_of(self, "acquisition", ("ei", "logei"))
@@ -601,7 +621,7 @@ def parse_value(name: str, text: str, cls: type | None = None):
 
 _GP_FIELDS = ("gp_max_points", "gp_inducing", "gp_restarts", "gp_fit")
 """Settings of the learned GP model (stored with their defaults when no GP is learned)."""
-_NEW_GP_FIELDS = ("gp_refit", "gp_mean", "gp_stop", "gp_screen", "gp_restart_growth")
+_NEW_GP_FIELDS = ("gp_refit", "gp_mean", "gp_stop", "gp_screen", "gp_restart_growth", "gp_kernels")
 _SEARCH_FIELDS = ("surface_bounds", "surface_warp", "acquisition", "polish")
 _MBMF_FIELDS = ("refit", "refit_z", "refit_growth", "prior")
 

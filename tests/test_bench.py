@@ -134,14 +134,14 @@ def test_bench_iterations_without_zeroing_gives_the_same_trial(monkeypatch):
 
     # Count the predictions in which the zeroing had rows to act on.
     flushed = []
-    may_underflow = GPPredictor.may_underflow
+    far_blocks = GPPredictor.far_blocks
 
-    def counting(self, Zaug, i):
-        out = may_underflow(self, Zaug, i)
-        flushed.append(out)
+    def counting(self, Zaug):
+        out = far_blocks(self, Zaug)
+        flushed.append(bool(out.any()))
         return out
 
-    monkeypatch.setattr(GPPredictor, "may_underflow", counting)
+    monkeypatch.setattr(GPPredictor, "far_blocks", counting)
     t = bench_iterations("point-mass", 1, preset="fast", unzeroed=True)
     assert any(flushed)
     assert list(t) == ["mbmf", "mbmf, no zeroing", "mb"]

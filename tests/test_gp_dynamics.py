@@ -210,6 +210,12 @@ def test_tiny_kernel_values_are_zeroed_without_changing_predictions(fitted):
 
     stages: dict[str, float] = {}
     flushed = p.predict(Z)
+    Zaug = p.inputs(Z)  # predict's test of all GPs at once is the per-GP test
+    blocks = p.far_blocks(Zaug)
+    assert blocks.tolist() == [p.may_underflow(Zaug, i) for i in range(p.n_out)]
+    for half in (Z[:200], Z[200:]):  # near the data only (no block flushed), and far
+        Zh = p.inputs(half)
+        assert p.far_blocks(Zh).tolist() == [p.may_underflow(Zh, i) for i in range(p.n_out)]
     staged = StagedPredictor(p, stages).predict(Z)  # the stages run one by one, timed
     for a, b in zip(flushed, staged, strict=True):
         assert np.array_equal(a, b)

@@ -23,6 +23,7 @@ import numpy as np
 from scipy.linalg import solve_triangular
 
 from mbmf.models.base import FitInfo
+from mbmf.models.kernels import check_kernels, native
 from mbmf.types import Transitions
 
 if TYPE_CHECKING:
@@ -146,9 +147,12 @@ class GPPredictor:
     quadratic: bool = False
     """``W[:, :, :N]`` holds a symmetric ``A`` with ``var = k** - k A k^T`` (sparse GPs)
     instead of ``L^{-T}`` with ``var = k** - |k L^{-T}|^2`` (exact GPs)."""
+    kernels: str = "numpy"
+    """How :meth:`predict` evaluates the kernel's exp (:data:`mbmf.models.kernels.KERNELS`;
+    ``Config.gp_kernels``)."""
 
     @classmethod
-    def from_gpy(cls, models: list[GPy.core.GP]) -> GPPredictor:
+    def from_gpy(cls, models: list[GPy.core.GP], kernels: str = "numpy") -> GPPredictor:
         """Copy the posteriors of fitted GPy models (one per output, same inputs).
 
         Exact GPs store ``L^{-T}`` (stable square form of the variance); sparse GPs store
@@ -168,11 +172,16 @@ class GPPredictor:
                 X = np.asarray(gp.X) / ell
             variance = float(gp.kern.variance.values[0])
             parts.append((X, M, alpha, ell, variance, float(gp.likelihood.variance.values[0])))
-        return cls._stack(parts, quadratic)
+        return cls._stack(parts, quadratic, kernels)
 
     @classmethod
     def from_vfe(
-        cls, hyps: list[np.ndarray], X: np.ndarray, Y: np.ndarray, Z: np.ndarray
+        cls,
+        hyps: list[np.ndarray],
+        X: np.ndarray,
+        Y: np.ndarray,
+        Z: np.ndarray,
+        kernels: str = "numpy",
     ) -> GPPredictor:
         """The posteriors of sparse (VFE) GPs computed in numpy, one per column of ``Y``.
 
@@ -180,6 +189,8 @@ class GPPredictor:
             hyps: per output, ``[signal variance, lengthscales (D), noise]``.
             X: ``(N, D)`` training inputs; Y: ``(N, n_out)`` targets; Z: ``(M, D)``
                 inducing inputs shared by every output.
+            kernels: how the posterior's kernel matrices and the predictions' exp are
+                computed (:data:`mbmf.models.kernels.KERNELS`).
 
         The same predictor as :meth:`from_gpy` of GPy ``SparseGPRegression`` models with
         these hyperparameters, up to round-off (``tests/test_vfe.py``).
@@ -190,12 +201,12 @@ class GPPredictor:
         parts = []
         for i, h in enumerate(hyps):
             ell = np.asarray(h[1 : 1 + D], dtype=float)
-            A, alpha = vfe_posterior(h, X, Y[:, i], Z)
+            A, alpha = vfe_posterior(h, X, Y[:, i], Z, kernels)
             parts.append((Z / ell, A, alpha, ell, float(h[0]), float(h[1 + D])))
-        return cls._stack(parts, True)
+        return cls._stack(parts, True, kernels)
 
     @classmethod
-    def _stack(cls, parts: list[tuple], quadratic: bool) -> GPPredictor:
+    def _stack(cls, parts: list[tuple], quadratic: bool, kernels: str = "numpy") -> GPPredictor:
         """A predictor from one ``(X / lengthscales, M, alpha, lengthscales, signal variance,
         noise)`` per output, ``M`` being ``L^{-T}`` (exact) or ``A`` (sparse, ``quadratic``)."""
         Xs, Ms, alphas, ells, variances, noises = zip(*parts, strict=True)
@@ -209,6 +220,7 @@ class GPPredictor:
             np.array(variances),
             np.array(noises),
             quadratic,
+            kernels,
         )
 
     def __post_init__(self) -> None:
@@ -237,13 +249,17 @@ class GPPredictor:
         """
         Zaug = self.inputs(Z)
         Kx = self.log_kernel(Zaug)
+        far = self.far_blocks(Zaug)
         for i in range(self.n_out):
             # Rows far from every training input hold log-kernel values that underflow,
             # where exp and the GEMM run many times slower. If any row of the block may,
             # the GP's whole block is raised to _LOG_FLOOR before the exp and every value
             # below TINY_KERNEL set to zero after it.
             K = Kx[i]
-            if self.may_underflow(Zaug, i):
+            if self.kernels == "native":  # the same floor and flush, fused with the exp
+                floor, tiny = (_LOG_FLOOR, TINY_KERNEL) if far[i] else (-np.inf, 0.0)
+                native.exp_inplace(K, floor, tiny)
+            elif far[i]:
                 floor_log_kernel(K)
                 np.exp(K, out=K)
                 zero_tiny(K)
@@ -273,9 +289,13 @@ class GPPredictor:
         training inputs."""
         return Zaug @ np.swapaxes(self.Xaug, 1, 2)
 
+    def far_blocks(self, Zaug: np.ndarray) -> np.ndarray:
+        """``(n_out,)`` bool: whether some row of each GP's block may hold a kernel value
+        below :data:`TINY_KERNEL` (so :meth:`predict` floors and zeroes that block)."""
+        return np.any(Zaug[:, :, -1] < self.far[:, None], axis=1)
+
     def may_underflow(self, Zaug: np.ndarray, i: int) -> bool:
-        """Whether some row of GP ``i``'s block may hold a kernel value below
-        :data:`TINY_KERNEL` (so :meth:`predict` floors and zeroes that block)."""
+        """:meth:`far_blocks` of GP ``i`` alone."""
         return bool(np.any(Zaug[i, :, -1] < self.far[i]))
 
     def project(self, Kx: np.ndarray) -> np.ndarray:
@@ -353,6 +373,9 @@ class GPDynamics:
             :data:`STOP_RULES` (``"budget"``: none, the 0.2 behaviour; ``"progress"``).
         screen: numpy sparse fit: if positive, every start runs this many iterations and
             only the best continues to the full budget (0: every start runs it all).
+        kernels: how the numpy sparse fit's bound and posterior and every prediction evaluate
+            the kernel (:data:`mbmf.models.kernels.KERNELS`): ``"numpy"`` (the default) or
+            ``"native"`` (the compiled, vectorised exp of :mod:`mbmf._native`; other round-off).
         restart_growth: ``refit="best"``: a refit optimises all its starts (GPy's default,
             the previous hyperparameters, ``restarts`` random ones) only once the transitions
             it is given have grown by this fraction since the last such fit (e.g. ``0.25``);
@@ -375,7 +398,10 @@ class GPDynamics:
         stop: str = "budget",
         screen: int = 0,
         restart_growth: float = 0.0,
+        kernels: str = "numpy",
     ) -> None:
+        check_kernels(kernels)
+        self.kernels = kernels
         if stop not in STOP_RULES:
             raise ValueError(f"stop must be one of {', '.join(STOP_RULES)}, got {stop!r}")
         if screen < 0:
@@ -421,7 +447,8 @@ class GPDynamics:
         :func:`mbmf.models.make_model`): one GP per state dimension (Section 6.2) with the
         configuration's data bound, restarts, inducing inputs, fit, refit starts
         (``gp_refit``), prior mean (``gp_mean``) and the fit's stop and screening of starts
-        (``gp_stop``, ``gp_screen``, ``gp_restart_growth``); a subclass builds itself."""
+        (``gp_stop``, ``gp_screen``, ``gp_restart_growth``) and its kernels (``gp_kernels``);
+        a subclass builds itself."""
         return cls(
             max_points=cfg.gp_max_points,
             restarts=cfg.gp_restarts,
@@ -432,6 +459,7 @@ class GPDynamics:
             stop=cfg.gp_stop,
             screen=cfg.gp_screen,
             restart_growth=cfg.gp_restart_growth / 100.0,
+            kernels=cfg.gp_kernels,
         )
 
     # ------------------------------------------------------------------ fitting
@@ -523,7 +551,7 @@ class GPDynamics:
             self._log_at_bounds(i, params[-1])
         self._models, self._train = models, None
         self._params = params
-        self.predictor = GPPredictor.from_gpy(models)
+        self.predictor = GPPredictor.from_gpy(models, self.kernels)
         return FitInfo(n_points=len(idx), log_likelihood=total_ll, fell_back=fell_back)
 
     def _fit_vfe_numpy(
@@ -558,6 +586,7 @@ class GPDynamics:
                     bounds=self.bounds,
                     stop=self.stop,
                     screen=self.screen,
+                    kernels=self.kernels,
                 )
             except (np.linalg.LinAlgError, ValueError, FloatingPointError) as err:
                 best = None
@@ -570,7 +599,7 @@ class GPDynamics:
 
                 best, fell_back = self._params[i], True
                 try:
-                    ll = vfe_bound(np.log(best), X, Y[:, i], Z)[0]
+                    ll = vfe_bound(np.log(best), X, Y[:, i], Z, self.kernels)[0]
                 except (np.linalg.LinAlgError, ValueError, FloatingPointError):
                     ll = float("nan")  # reported only; the predictor below needs no bound
             params.append(np.array(best, dtype=float))
@@ -578,7 +607,7 @@ class GPDynamics:
             self._log_at_bounds(i, params[-1])
         self._models, self._train = [], (X, Y, Z)
         self._params = params
-        self.predictor = GPPredictor.from_vfe(params, X, Y, Z)
+        self.predictor = GPPredictor.from_vfe(params, X, Y, Z, self.kernels)
         return FitInfo(n_points=len(X), log_likelihood=total_ll, fell_back=fell_back)
 
     def __setstate__(self, state: dict) -> None:
@@ -589,6 +618,7 @@ class GPDynamics:
         state.setdefault("restart_growth", 0.0)
         state.setdefault("_n_restarted", None)
         state.setdefault("_warned", set())
+        state.setdefault("kernels", "numpy")
         self.__dict__.update(state)
 
     @property
@@ -793,6 +823,7 @@ def _optimise_numpy(
     bounds=_LEGACY_BOUNDS,
     stop: str = "budget",
     screen: int = 0,
+    kernels: str = "numpy",
 ) -> tuple[np.ndarray | None, float]:
     """:func:`_optimise_with_restarts` for ``backend="numpy"`` on arrays: the same starts
     (the same draws from ``rng``), each maximised by :func:`mbmf.models.vfe.fit_vfe`;
@@ -800,7 +831,8 @@ def _optimise_numpy(
 
     ``stop`` names a rule of :data:`STOP_RULES` (``"budget"``: every start runs its
     ``max_iters``). ``screen > 0``: every start runs ``screen`` iterations, then only the
-    best of them continues, for the rest of the ``max_iters``."""
+    best of them continues, for the rest of the ``max_iters``. ``kernels``: as for
+    :class:`GPDynamics`."""
     from mbmf.models.vfe import fit_vfe, vfe_bound
 
     D = X.shape[1]
@@ -816,7 +848,16 @@ def _optimise_numpy(
         try:
             with np.errstate(all="ignore"), warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                return fit_vfe(_clip_to_bounds(p, D, bounds), X, y, Z, per_param, iters, **rule)
+                return fit_vfe(
+                    _clip_to_bounds(p, D, bounds),
+                    X,
+                    y,
+                    Z,
+                    per_param,
+                    iters,
+                    **rule,
+                    kernels=kernels,
+                )
         except (np.linalg.LinAlgError, ValueError, FloatingPointError) as err:
             log.debug("GP restart failed: %s", err)
             return None, -np.inf
@@ -833,7 +874,7 @@ def _optimise_numpy(
     if best is not None:
         kept = _clip_to_bounds(best, D, bounds)  # strictly inside, for the next warm start
         if not np.array_equal(kept, best):
-            best_ll = vfe_bound(np.log(kept), X, y, Z)[0]  # the bound of what is kept
+            best_ll = vfe_bound(np.log(kept), X, y, Z, kernels)[0]  # the bound of what is kept
         best = kept
     return best, best_ll
 

@@ -22,26 +22,23 @@ import numpy as np
 from scipy.linalg import cho_solve, solve_triangular
 from scipy.optimize import minimize
 
+from mbmf.models.kernels import se_correlation
+
 __all__ = ["vfe_bound", "vfe_posterior", "fit_vfe"]
 
 JITTER = 1e-8
 """Added to the diagonal of ``K_mm`` (GPy's VarDTC ``const_jitter``)."""
 
 
-def _sqdist(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Squared distances ``(len(A), len(B))`` of inputs already divided by the lengthscales."""
-    d = (A * A).sum(1)[:, None] + (B * B).sum(1)[None, :] - 2.0 * A @ B.T
-    return np.maximum(d, 0.0)
-
-
 def vfe_bound(
-    log_h: np.ndarray, X: np.ndarray, y: np.ndarray, Z: np.ndarray
+    log_h: np.ndarray, X: np.ndarray, y: np.ndarray, Z: np.ndarray, kernels: str = "numpy"
 ) -> tuple[float, np.ndarray]:
     """The VFE bound ``F`` and its gradient with respect to ``log h``.
 
     Args:
         log_h: ``(D + 2,)`` log of ``[signal variance, lengthscales (D), noise variance]``.
         X: ``(N, D)`` training inputs; y: ``(N,)`` targets; Z: ``(M, D)`` inducing inputs.
+        kernels: how the kernel matrices are computed (:data:`mbmf.models.kernels.KERNELS`).
 
     Returns:
         ``(F, dF/dlog_h)``; ``F`` is GPy's ``log_likelihood()`` of the same model.
@@ -52,8 +49,8 @@ def vfe_bound(
     ell = np.exp(log_h[1 : 1 + D])
     noise = float(np.exp(log_h[1 + D]))
     Xs, Zs = X / ell, Z / ell
-    Cmm = np.exp(-0.5 * _sqdist(Zs, Zs))
-    Cmn = np.exp(-0.5 * _sqdist(Zs, Xs))
+    Cmm = se_correlation(Zs, Zs, kernels)
+    Cmn = se_correlation(Zs, Xs, kernels)
     Kmm = s * Cmm
     Kmm[np.diag_indices(M)] += JITTER
     Kmn = s * Cmn
@@ -106,13 +103,14 @@ def vfe_bound(
 
 
 def vfe_posterior(
-    h: np.ndarray, X: np.ndarray, y: np.ndarray, Z: np.ndarray
+    h: np.ndarray, X: np.ndarray, y: np.ndarray, Z: np.ndarray, kernels: str = "numpy"
 ) -> tuple[np.ndarray, np.ndarray]:
     """The sparse posterior on the inducing inputs, in GPy's (VarDTC) form.
 
     Args:
         h: ``(D + 2,)`` hyperparameters ``[signal variance, lengthscales (D), noise]``.
         X: ``(N, D)`` training inputs; y: ``(N,)`` targets; Z: ``(M, D)`` inducing inputs.
+        kernels: as for :func:`vfe_bound`.
 
     Returns:
         ``(woodbury_inv, woodbury_vector)``, ``(M, M)`` and ``(M,)``: the predictive mean at
@@ -126,9 +124,9 @@ def vfe_posterior(
     M = Z.shape[0]
     s, ell, noise = float(h[0]), np.asarray(h[1 : 1 + D], float), float(h[1 + D])
     Xs, Zs = X / ell, Z / ell
-    Kmm = s * np.exp(-0.5 * _sqdist(Zs, Zs))
+    Kmm = s * se_correlation(Zs, Zs, kernels)
     Kmm[np.diag_indices(M)] += JITTER
-    Kmn = s * np.exp(-0.5 * _sqdist(Zs, Xs))
+    Kmn = s * se_correlation(Zs, Xs, kernels)
     Lm = np.linalg.cholesky(Kmm)
     V = solve_triangular(Lm, Kmn, lower=True)  # Lm^-1 K_mn
     B = np.eye(M) + (V @ V.T) / noise
@@ -157,6 +155,7 @@ def fit_vfe(
     stop_window: int = 0,
     stop_gain: float = 0.0,
     trace: list[tuple[int, float]] | None = None,
+    kernels: str = "numpy",
 ) -> tuple[np.ndarray, float]:
     """Maximise the bound from ``h0`` within ``bounds`` (of ``h``), as GPy does: L-BFGS-B on
     unconstrained ``x`` with ``h = lo + (hi - lo) / (1 + exp(-x))`` (GPy's ``Logistic``
@@ -169,6 +168,7 @@ def fit_vfe(
             the bound's progress; :data:`mbmf.models.gp.STOP_RULES`). The iterates up to
             the stop are those of the run without it.
         trace: if given, ``(evaluations so far, bound)`` is appended at every iteration.
+        kernels: as for :func:`vfe_bound`.
 
     Returns:
         ``(h, F)``: the hyperparameters found and their bound.
@@ -185,7 +185,7 @@ def fit_vfe(
     def objective(x):
         nfev[0] += 1
         h = to_h(x)
-        F, g_log = vfe_bound(np.log(h), X, y, Z)
+        F, g_log = vfe_bound(np.log(h), X, y, Z, kernels)
         dh_dx = (h - lo) * (hi - h) / (hi - lo)
         return -F, -(g_log / h) * dh_dx
 
