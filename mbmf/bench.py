@@ -240,6 +240,11 @@ def bench_jl(
         hp = np.array([reference_model_cost(task, exact, noise, th)[0] for th in thetas[:n_ref]])
         out["gpy_vs_extended_precision"] = _max_rel(ref, hp)
         out["fast_vs_extended_precision"] = _max_rel(values[:n_ref], hp)
+        if "jl_native_ms" in out:  # the compiled exp's J_L against the same value
+            other = copy.copy(model)
+            other.predictor = replace(model.predictor, kernels="native")
+            native = ModelCost(task, other, noise, cache=False)(thetas[:n_ref])
+            out["native_vs_extended_precision"] = _max_rel(native, hp)
         out["longdouble_eps"] = float(np.finfo(np.longdouble).eps)
     return out
 
@@ -261,11 +266,27 @@ def _native_pair(
     other.predictor = replace(model.predictor, kernels="native")
     native = ModelCost(task, other, noise, cache=False)
     t_numpy, t_native = _timeit_pair(lambda: fast(thetas), lambda: native(thetas), min_time)
+    # The exp alone, in place on log-kernel values of J_L's range, side by side.
+    x = -np.random.default_rng(4).uniform(0.0, 30.0, 100_000)
+    buf = np.empty_like(x)
+
+    def numpy_exp():
+        np.copyto(buf, x)
+        np.exp(buf, out=buf)
+
+    def native_exp():
+        np.copyto(buf, x)
+        _kernels.native.exp_inplace(buf)
+
+    e_numpy, e_native = _timeit_pair(numpy_exp, native_exp, min_time / 4)
     return {
         "jl_numpy_exp_ms": 1e3 * t_numpy / len(thetas),
         "jl_native_ms": 1e3 * t_native / len(thetas),
         "native_vs_numpy": _max_rel(native(thetas), fast(thetas)),
         "native_path": _kernels.native.path(),
+        # ns per element, the copy included
+        "exp_numpy_ns": 1e9 * e_numpy / x.size,
+        "exp_native_ns": 1e9 * e_native / x.size,
     }
 
 
@@ -746,7 +767,8 @@ def run_benchmark(quick: bool = False, log=print) -> dict:
                         f"{r['native_path']}): {r['jl_numpy_exp_ms']:.2f} -> "
                         f"{r['jl_native_ms']:.2f} ms per policy "
                         f"({r['jl_numpy_exp_ms'] / r['jl_native_ms']:.2f}x), max rel diff "
-                        f"{r['native_vs_numpy']:.1e}"
+                        f"{r['native_vs_numpy']:.1e}; the exp alone {r['exp_numpy_ns']:.2f} -> "
+                        f"{r['exp_native_ns']:.2f} ns per element"
                     )
                 if r["stages_total_ms"] > 1.1 * r["jl_fast_ms"]:
                     log(
@@ -757,6 +779,11 @@ def run_benchmark(quick: bool = False, log=print) -> dict:
                     log(
                         f"  against extended precision: GPy {r['gpy_vs_extended_precision']:.1e}"
                         f", fast {r['fast_vs_extended_precision']:.1e}"
+                        + (
+                            f", native {r['native_vs_extended_precision']:.1e}"
+                            if "native_vs_extended_precision" in r
+                            else ""
+                        )
                     )
         result["jl"] = jl
         default = "sparse" if cfg.gp_inducing else "exact"
@@ -999,14 +1026,19 @@ def _round_off_table(jl: dict) -> list[str]:
             '(`Config.gp_kernels="native"`, `mbmf/_native.c`), the same posterior, timed '
             "side by side:",
             "",
-            "| dynamics model | numpy exp (ms) | native (ms) | ratio | code path | max rel diff |",
-            "|---|---|---|---|---|---|",
+            "| dynamics model | numpy exp (ms) | native (ms) | ratio | code path | max rel diff "
+            "| numpy vs extended precision | native vs extended precision "
+            "| the exp alone, ns per element: numpy | native |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for kind, j in native.items():
+            ext = [j.get(k) for k in ("fast_vs_extended_precision", "native_vs_extended_precision")]
             lines.append(
                 f"| {kind} | {j['jl_numpy_exp_ms']:.2f} | {j['jl_native_ms']:.2f} | "
                 f"{j['jl_numpy_exp_ms'] / j['jl_native_ms']:.2f}x | {j['native_path']} | "
-                f"{j['native_vs_numpy']:.1e} |"
+                f"{j['native_vs_numpy']:.1e} | "
+                + " | ".join("-" if e is None else f"{e:.1e}" for e in ext)
+                + f" | {j['exp_numpy_ns']:.2f} | {j['exp_native_ns']:.2f} |"
             )
     return lines
 

@@ -1,6 +1,7 @@
 """The paper set's compute at this version's defaults against an older version's, side by side.
 
     python scripts/paper_seed_compute.py --seeds 12 13 --jobs 2 --json docs/paper_seed_compute.json
+    python scripts/paper_seed_compute.py --seeds 21 22 --candidate gp_kernels=native   # 3 sides
 
 A stored result set's ``compute_seconds`` carry the load of the machine that computed them
 (other work beside a sweep doubles them), so the compute of two versions' sets is compared
@@ -20,7 +21,7 @@ import tempfile
 from pathlib import Path
 
 import mbmf
-from mbmf.bench import BASELINE_VERSION
+from mbmf.bench import BASELINE_VERSION, parse_settings
 from mbmf.config import preset_settings
 from mbmf.paper import paper_configs, reference_configs
 from mbmf.results import ResultStore, comparable
@@ -41,11 +42,19 @@ def main() -> None:
     p.add_argument("--seeds", type=int, nargs=2, required=True, metavar=("FIRST", "STOP"))
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--json", type=Path, default=None, help="write the per-trial compute here")
+    p.add_argument(
+        "--candidate",
+        nargs="+",
+        metavar="FIELD=VALUE",
+        help="a third side: this version's defaults with these settings",
+    )
     a = p.parse_args()
     sides = {
         BASELINE_VERSION: preset_settings("paper", BASELINE_VERSION),
         mbmf.__version__: preset_settings("paper"),
     }
+    if a.candidate:
+        sides[" ".join(a.candidate)] = {**preset_settings("paper"), **parse_settings(a.candidate)}
     seeds = range(*a.seeds)
     record: dict = {"seeds": list(seeds), "trials": []}
     with tempfile.TemporaryDirectory() as tmp:
@@ -60,7 +69,8 @@ def main() -> None:
     identical = {v: [0, 0] for v in sides}
     for cfg, res, version in zip(todo, results, side_of, strict=True):
         totals[version][cfg.seed] += compute_seconds(res)
-        stored = ResultStore(version=version).load(cfg)
+        store_version = version if version == BASELINE_VERSION else mbmf.__version__
+        stored = ResultStore(version=store_version).load(cfg)
         if stored is not None:
             identical[version][1] += 1
             identical[version][0] += comparable(stored) == comparable(res)
@@ -75,15 +85,17 @@ def main() -> None:
             }
         )
     print(f"\ncompute of the paper set per seed (core-s), {a.jobs} trials at a time:")
-    print(f"| seed | {BASELINE_VERSION}'s defaults | {mbmf.__version__}'s | ratio |")
-    print("|---|---|---|---|")
-    old, new = totals[BASELINE_VERSION], totals[mbmf.__version__]
-    for s in seeds:
-        print(f"| {s} | {old[s]:.0f} | {new[s]:.0f} | {old[s] / new[s]:.2f}x |")
-    print(
-        f"| all | {sum(old.values()):.0f} | {sum(new.values()):.0f} | "
-        f"{sum(old.values()) / sum(new.values()):.2f}x |"
-    )
+    names = [f"{BASELINE_VERSION}'s defaults", f"{mbmf.__version__}'s", *list(sides)[2:]]
+    print("| seed | " + " | ".join(names) + " |")
+    print("|---|" + "---|" * len(names))
+    old = totals[BASELINE_VERSION]
+    for s in [*seeds, "all"]:
+        o = old[s] if s != "all" else sum(old.values())
+        cells = [f"{o:.0f}"]
+        for v in list(sides)[1:]:
+            n = totals[v][s] if s != "all" else sum(totals[v].values())
+            cells.append(f"{n:.0f} ({o / n:.2f}x)")
+        print(f"| {s} | " + " | ".join(cells) + " |")
     for v, (same, n) in identical.items():
         print(f"{v}: {same} of {n} trials stored in its set re-ran bit-identically")
     if a.json is not None:

@@ -56,14 +56,8 @@ def worker(root: str, sides: list[dict], seed: int, out: str) -> None:
     with threadpool_limits(limits=1, user_api="blas"):
         for task, method in TRIALS:
             for side in sides:
-                cfg = Config(
-                    task=task,
-                    method=method,
-                    F=1,
-                    iterations=iterations[task],
-                    seed=seed,
-                    **side["settings"],
-                )
+                settings = {"iterations": iterations[task], **side["settings"]}
+                cfg = Config(task=task, method=method, F=1, seed=seed, **settings)
                 t0 = time.process_time()
                 res = run_trial(cfg)
                 cpu = time.process_time() - t0
@@ -142,11 +136,21 @@ def main() -> None:
             sys.exit("a worker failed")
         rows = json.loads(outs[0].read_text()) + json.loads(outs[1].read_text())
     print(table(rows, [s["name"] for s in old_side + here]))
+    print(same_costs(rows, old_side[0]["name"], here[0]["name"]))
     if a.json:
         a.json.write_text(
             json.dumps({"seed": a.seed, "release": a.release, "rows": rows}, indent=2) + "\n"
         )
         print(f"wrote {a.json}")
+
+
+def same_costs(rows: list[dict], released: str, here: str) -> str:
+    """How many trials of the released code end at this code's final cost at the released
+    settings, bit for bit (the same numerics: all of them)."""
+    by = {(r["trial"], r["side"]): r["final_cost"] for r in rows}
+    trials = list(dict.fromkeys(r["trial"] for r in rows))
+    same = sum(by[(t, released)] == by[(t, here)] for t in trials)
+    return f"{released} and {here}: {same} of {len(trials)} final costs bit-identical"
 
 
 def table(rows: list[dict], sides: list[str]) -> str:

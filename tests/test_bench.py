@@ -207,3 +207,41 @@ def test_bench_candidate_settings_are_checked():
         parse_settings(["n_particles=four"])
     with pytest.raises(ConfigError, match="gp_stop must be one of"):
         parse_settings(["gp_stop=never"])
+
+
+def test_release_trials_runs_each_side_and_compares_them(tmp_path):
+    """scripts/release_trials.py: its worker runs every trial under each side's settings
+    with the package at a root (here this one, at tiny sizes), and the table and the
+    bit-identity check read what it wrote."""
+    import importlib.util
+    import json
+    import sys
+    from pathlib import Path
+
+    from conftest import TINY
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "release_trials.py"
+    spec = importlib.util.spec_from_file_location("release_trials", path)
+    rt = importlib.util.module_from_spec(spec)
+    sys.modules["release_trials"] = rt
+    spec.loader.exec_module(rt)
+
+    sides = [
+        {"name": "a", "settings": dict(TINY)},
+        {"name": "b", "settings": dict(TINY)},
+        {"name": "c", "settings": dict(TINY, n_particles=2)},
+    ]
+    out = tmp_path / "rows.json"
+    rt.worker(str(rt.ROOT), sides, 100, str(out))
+    rows = json.loads(out.read_text())
+    assert len(rows) == len(rt.TRIALS) * len(sides)
+    assert all(r["total"] > 0 and r["refits"] > 0 and r["search"] > 0 for r in rows)
+    assert rt.same_costs(rows, "a", "b").endswith(
+        f"{len(rt.TRIALS)} of {len(rt.TRIALS)} final costs bit-identical"
+    )
+    lines = rt.table(rows, ["a", "b", "c"]).splitlines()
+    assert len(lines) == 2 + len(rt.TRIALS) + 1  # header, rule, a row per trial, the sum
+    for line in lines[2:-1]:
+        base, *others = line.strip("|").split("|")[1:]
+        assert "x)" not in base and all("x)" in cell for cell in others)  # ratios to a
+    assert lines[-1].startswith("| all four |")
