@@ -219,6 +219,9 @@ def test_a_native_model_fits_predicts_and_is_deterministic():
 
 
 def test_config_names_the_kernels_and_keys_them_only_when_native(monkeypatch):
+    from mbmf.config import GP_KERNELS
+
+    assert GP_KERNELS == Kn.KERNELS
     base = Config(task="point-mass", method="mb", seed=100)
     assert base.gp_kernels == "numpy"
     fast = Config(task="point-mass", method="mb", seed=100, gp_kernels="native")

@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from mbmf.config import GP_KERNELS as KERNELS
+KERNELS = ("numpy", "native")
+"""The values of ``Config.gp_kernels`` (:data:`mbmf.config.GP_KERNELS`, the same names: this
+module imports nothing of the package, so that ``config.py`` may import it)."""
 
 __all__ = ["KERNELS", "check_kernels", "exp_inplace", "native", "se_correlation", "sqdist"]
 
