@@ -23,7 +23,7 @@ import numpy as np
 from scipy.linalg import solve_triangular
 
 from mbmf.models.base import FitInfo
-from mbmf.models.kernels import check_kernels, native
+from mbmf.models.kernels import check_kernels, exp_inplace
 from mbmf.types import Transitions
 
 if TYPE_CHECKING:
@@ -255,16 +255,8 @@ class GPPredictor:
             # where exp and the GEMM run many times slower. If any row of the block may,
             # the GP's whole block is raised to _LOG_FLOOR before the exp and every value
             # below TINY_KERNEL set to zero after it.
-            K = Kx[i]
-            if self.kernels == "native":  # the same floor and flush, fused with the exp
-                floor, tiny = (_LOG_FLOOR, TINY_KERNEL) if far[i] else (-np.inf, 0.0)
-                native.exp_inplace(K, floor, tiny)
-            elif far[i]:
-                floor_log_kernel(K)
-                np.exp(K, out=K)
-                zero_tiny(K)
-            else:
-                np.exp(K, out=K)
+            floor, tiny = (_LOG_FLOOR, TINY_KERNEL) if far[i] else (-np.inf, 0.0)
+            exp_inplace(Kx[i], self.kernels, floor, tiny)  # "native": the three in one pass
         G = self.project(Kx)
         return self.assemble(G, self.quadratic_form(Kx, G))
 
