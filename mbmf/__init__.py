@@ -13,6 +13,6 @@ configure_gl()
 from mbmf import envs as envs  # noqa: E402  (registers the tasks)
 from mbmf.task import Task, make_task, rollout, task_names  # noqa: E402
 
-__version__ = "0.3.0"
+__version__ = "0.3.1"
 
 __all__ = ["Task", "make_task", "rollout", "task_names", "__version__"]

@@ -341,15 +341,18 @@ class StagedPredictor:
         lap("log-kernel GEMM")
         for i in range(p.n_out):
             K = Kx[i]
+            # The predictor's own exp (numpy's or the compiled one, :attr:`GPPredictor.kernels`),
+            # with the floor and the flush as separate stages: elementwise, so the same bits as
+            # the compiled path's fused pass.
             if self.zeroing and p.may_underflow(Zaug, i):
                 floor_log_kernel(K)
                 lap("flush")
-                np.exp(K, out=K)
+                _kernels.exp_inplace(K, p.kernels)
                 lap("exp")
                 zero_tiny(K)
                 lap("flush")
             else:
-                np.exp(K, out=K)
+                _kernels.exp_inplace(K, p.kernels)
                 lap("exp")
         G = p.project(Kx)
         lap("GEMM")

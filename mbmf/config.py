@@ -153,8 +153,14 @@ V01_SETTINGS: dict[str, int | str] = {
 settings the defaults): with :data:`V02_SETTINGS`, the settings of the 0.1.0 paper set."""
 
 V02_SETTINGS: dict[str, int | str] = {"n_particles": 8, "gp_stop": "budget", "gp_restart_growth": 0}
-"""The defaults of version 0.2 where they differ from today's (0.3.0 made a model-based trial
-2-2.5x cheaper, docs/method.md): the settings of the 0.2.0 paper set."""
+"""The defaults of version 0.2 where they differ from 0.3.0's (0.3.0 made a model-based trial
+2-2.5x cheaper, docs/method.md): with :data:`V030_SETTINGS`, the settings of the 0.2.0 paper
+set."""
+
+V030_SETTINGS: dict[str, int | str] = {"gp_kernels": "numpy"}
+"""The defaults of version 0.3.0 where they differ from today's (0.3.1 evaluates the dynamics
+GPs' kernel in the package's compiled loops, a model-based trial about 1.2x cheaper again,
+docs/method.md): the settings of the 0.3.0 paper set."""
 
 GP_STOP_RULES = ("budget", "progress")
 """The names of :data:`mbmf.models.gp.STOP_RULES` (``Config.gp_stop``)."""
@@ -180,34 +186,41 @@ _REVISED = {
 
 PRESETS_BY_VERSION: dict[str, dict[str, dict[str, int | str]]] = {
     "0.1.0": {
-        "paper": {**V02_SETTINGS, **V01_SETTINGS},
+        "paper": {**V030_SETTINGS, **V02_SETTINGS, **V01_SETTINGS},
         "fast": {
+            **V030_SETTINGS,
             **V02_SETTINGS,
             **V01_SETTINGS,
             "gp_fit": "numpy",
             "n_particles": 8,
             "direct_maxfun": 200,
         },
-        "revised": {**V02_SETTINGS, **_REVISED},
+        "revised": {**V030_SETTINGS, **V02_SETTINGS, **_REVISED},
     },
     "0.2.0": {
-        "paper": dict(V02_SETTINGS),
-        "fast": {**V02_SETTINGS, "direct_maxfun": 100, "polish": 200},
-        "revised": dict(V02_SETTINGS),
-        "legacy": {**V02_SETTINGS, **V01_SETTINGS},
+        "paper": {**V030_SETTINGS, **V02_SETTINGS},
+        "fast": {**V030_SETTINGS, **V02_SETTINGS, "direct_maxfun": 100, "polish": 200},
+        "revised": {**V030_SETTINGS, **V02_SETTINGS},
+        "legacy": {**V030_SETTINGS, **V02_SETTINGS, **V01_SETTINGS},
     },
     "0.3.0": {
+        "paper": dict(V030_SETTINGS),
+        "fast": {**V030_SETTINGS, "direct_maxfun": 100, "polish": 200},
+        "revised": dict(V030_SETTINGS),
+        "legacy": {**V030_SETTINGS, **V02_SETTINGS, **V01_SETTINGS},
+    },
+    "0.3.1": {
         "paper": {},
         "fast": {"direct_maxfun": 100, "polish": 200},
         "revised": {},
-        "legacy": {**V02_SETTINGS, **V01_SETTINGS},
+        "legacy": {**V030_SETTINGS, **V02_SETTINGS, **V01_SETTINGS},
     },
 }
 """The presets as each version of the package defined them (complete settings relative to
 today's :class:`Config` defaults): what the trials stored under that version ran with. A
 result set is a version and a preset; :func:`preset_settings` reads it."""
 
-PRESETS: dict[str, dict[str, int | str]] = PRESETS_BY_VERSION["0.3.0"]
+PRESETS: dict[str, dict[str, int | str]] = PRESETS_BY_VERSION["0.3.1"]
 """Named sets of :class:`Config` settings of this version, applied to every method alike.
 
 ``"paper"`` is the defaults: since 0.2.0 the model-based half made right, chosen on the
@@ -216,13 +229,14 @@ dynamics refits never worse than a fresh fit, response-surface bounds for standa
 residuals, log expected improvement with a logged fallback when it is flat, and DIRECT
 (200 evaluations) followed by local polishing (600) in every policy search; since 0.3.0 a
 model-based trial at 2-2.5x less compute (4 particles, the dynamics fit stopped on the
-bound's progress, all-starts refits only after the data grew by a quarter; docs/performance.md).
+bound's progress, all-starts refits only after the data grew by a quarter; docs/performance.md);
+since 0.3.1 the dynamics GPs' kernel in compiled loops (``gp_kernels="native"``, about 1.2x).
 ``"revised"`` is the same settings under the name the design studies used. ``"fast"`` searches with
 DIRECT 100 + polish 200 (about half the compute of a model-based trial). ``"legacy"`` is
 version 0.1's defaults (:data:`V01_SETTINGS`), whose model-based half could not find the
 optimum even with the true simulator as its model."""
 
-RELEASED = ("0.1.0", "0.2.0")
+RELEASED = ("0.1.0", "0.2.0", "0.3.0")
 """Versions whose result sets are complete and frozen: their stored trials are read, never
 computed by this version (whose code differs). The notebooks show the newest complete set
 (:data:`mbmf.paper.FIGURES`)."""
@@ -378,12 +392,13 @@ class Config:
         starts.""",
     )
     gp_kernels: str = setting(
-        "numpy",
+        "native",
         """How the dynamics GPs evaluate their kernel (the exp of the SE kernel in every
-        prediction of ``J_L`` and in the numpy fit's bound): ``"numpy"`` (the default) or
-        ``"native"``, the package's compiled, vectorised loops (``mbmf/_native.c``): 2-3x
-        faster than numpy's exp on CPUs without AVX-512, the same bits on every x86-64 CPU,
-        other round-off than ``"numpy"`` (:mod:`mbmf.models.kernels`, docs/performance.md).""",
+        prediction of ``J_L`` and in the numpy fit's bound): ``"native"`` (the default since
+        0.3.1), the package's compiled, vectorised loops (``mbmf/_native.c``): 2-3x faster
+        than numpy's exp on CPUs without AVX-512, the same bits on every x86-64 CPU, a
+        model-based trial about 1.2x cheaper; or ``"numpy"`` (0.3.0 and before), other
+        round-off (:mod:`mbmf.models.kernels`, docs/performance.md, docs/method.md).""",
     )
     surface_bounds: str = setting(
         "standard",
@@ -477,13 +492,6 @@ class Config:
         _at_least(self, "gp_screen", 0)
         _at_least(self, "gp_restart_growth", 0)
         _one_of(self, "gp_kernels", GP_KERNELS)
-        if self.gp_kernels == "native":
-            from mbmf.models.kernels import require_native
-
-            try:
-                require_native()
-            except RuntimeError as err:
-                raise ConfigError(str(err)) from None
         _one_of(self, "surface_bounds", ("legacy", "standard"))
         _one_of(self, "surface_warp", ("none", "log"))
         _one_of(self, "acquisition", ("ei", "logei"))
@@ -520,6 +528,13 @@ class Config:
         if error:
             raise ConfigError(error)
         _normalise_unused(self)
+        if self.gp_kernels == "native":  # after the normalisation: only where a GP is learned
+            from mbmf.models.kernels import require_native
+
+            try:
+                require_native()
+            except RuntimeError as err:
+                raise ConfigError(str(err)) from None
         if method != "mbmf" or self.refit == "auto":
             object.__setattr__(self, "F", 1)
         if method != "mb+mf":

@@ -170,7 +170,12 @@ def test_bench_trials_compares_whole_trials_and_their_breakdown():
         log=lines.append,
     )
     row = r["trials"]["point-mass MB"]
-    assert r["baseline"] == {"n_particles": 8, "gp_stop": "budget", "gp_restart_growth": 0}
+    assert r["baseline"] == {
+        "gp_kernels": "numpy",
+        "n_particles": 8,
+        "gp_stop": "budget",
+        "gp_restart_growth": 0,
+    }
     for side in ("baseline", "candidate"):
         parts = row[side]
         assert 0 < parts["refits"] and 0 < parts["search"]

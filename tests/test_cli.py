@@ -473,7 +473,8 @@ def test_reproduce_reads_the_released_set_and_never_computes_it(tmp_path, capsys
     assert f"this is mbmf {mbmf.__version__}, which cannot compute them" in captured.err
     assert not list(results.rglob("*.json.gz"))
     assert main([*args, "--version", "9.9"]) == 2
-    assert "--version must be one of 0.1.0, 0.2.0, 0.3.0; got '9.9'" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "--version must be one of 0.1.0, 0.2.0, 0.3.0, 0.3.1; got '9.9'" in err
 
 
 def test_status_of_another_version_and_of_this_one(tmp_path, capsys):

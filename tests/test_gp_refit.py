@@ -53,10 +53,16 @@ def refit_chain(
 
 SCHEDULES = {
     "every refit all starts": {},
-    "restart growth 25% + progress stop": {"restart_growth": 0.25, "stop": "progress"},
+    "restart growth 25% + progress stop, native kernels": {
+        "restart_growth": 0.25,
+        "stop": "progress",
+        "kernels": "native",
+    },
 }
-"""The refit schedules the chain test holds to the criterion: 0.2's, and version 0.3's
-candidate (all starts only after the data grew by a quarter, ``Config.gp_restart_growth``)."""
+"""The refit schedules the chain test holds to the criterion: 0.2's (numpy kernels), and the
+defaults since version 0.3.1 (all starts only after the data grew by a quarter,
+``Config.gp_restart_growth``; the fit stopped on the bound's progress; the compiled kernels,
+``Config.gp_kernels``)."""
 
 
 @pytest.mark.parametrize("schedule", list(SCHEDULES))

@@ -218,19 +218,27 @@ def test_a_native_model_fits_predicts_and_is_deterministic():
     np.testing.assert_allclose(preds[0][0], mean, rtol=1e-3, atol=1e-4)
 
 
-def test_config_names_the_kernels_and_keys_them_only_when_native(monkeypatch):
+def test_config_names_the_kernels_native_by_default_and_keys_them(monkeypatch):
     from mbmf.config import GP_KERNELS
 
     assert GP_KERNELS == Kn.KERNELS
-    base = Config(task="point-mass", method="mb", seed=100)
-    assert base.gp_kernels == "numpy"
-    fast = Config(task="point-mass", method="mb", seed=100, gp_kernels="native")
+    base = Config(task="point-mass", method="mb", seed=100, gp_kernels="numpy")
+    fast = Config(task="point-mass", method="mb", seed=100)
+    assert fast.gp_kernels == "native"  # the default since 0.3.1
     assert config_key(fast) != config_key(base)
-    assert config_key(base) == config_key(Config(task="point-mass", method="mb", seed=100))
+    assert config_key(fast) == config_key(fast.replace(gp_kernels="native"))
+    # Where no GP is learned the field is normalised away: MF's key does not carry it.
+    mf = Config(task="point-mass", method="mf", seed=100)
+    assert mf.gp_kernels == "numpy"
+    assert config_key(mf) == config_key(mf.replace(gp_kernels="native"))
     with pytest.raises(ConfigError, match="gp_kernels"):
         Config(task="point-mass", method="mb", gp_kernels="fortran")
     monkeypatch.setattr(Kn, "native", None)  # as if the package had not been built
     with pytest.raises(ConfigError, match="not built"):
         Config(task="point-mass", method="mb", gp_kernels="native")
+    with pytest.raises(ConfigError, match="not built"):
+        Config(task="point-mass", method="mb")  # the default asks for it
+    assert Config(task="point-mass", method="mf").gp_kernels == "numpy"  # no GP: no module
+    assert Config(task="point-mass", method="mb", gp_kernels="numpy").gp_kernels == "numpy"
     with pytest.raises(RuntimeError, match="not built"):
         GPDynamics(kernels="native")

@@ -87,7 +87,7 @@ def test_check_accepts_and_normalises():
         ),
         ({"preset": 1}, "parameter preset must be one of"),
         ({"version": "9.9"}, "parameter version (the package version of the result set shown)"),
-        ({"version": 0.1}, "must be one of '0.1.0', '0.2.0', '0.3.0'; got 0.1"),
+        ({"version": 0.1}, "must be one of '0.1.0', '0.2.0', '0.3.0', '0.3.1'; got 0.1"),
     ],
 )
 def test_check_rejects_bad_parameters(params, message):

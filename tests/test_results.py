@@ -172,7 +172,7 @@ def test_fields_added_later_enter_the_key_only_when_changed():
     old_fields = {k: v for k, v in cfg.to_dict().items() if k not in KEYED_IF_CHANGED}
     text = canonical_json({"config": old_fields, "version": mbmf.__version__})
     assert config_key(cfg) == hashlib.sha256(text.encode()).hexdigest()
-    # Today's defaults differ from those values where 0.2.0 and 0.3.0 changed them: keyed.
+    # Today's defaults differ from those values where 0.2.0, 0.3.0 and 0.3.1 changed them.
     default = Config(task="arm-push", method="mbmf", F=10, seed=3)
     keyed = {k for k in KEYED_IF_CHANGED if getattr(default, k) != KEYED_IF_CHANGED[k]}
     assert keyed == {
@@ -183,6 +183,7 @@ def test_fields_added_later_enter_the_key_only_when_changed():
         "polish",
         "gp_stop",
         "gp_restart_growth",
+        "gp_kernels",
     }
     text = canonical_json(
         {
