@@ -229,7 +229,7 @@ version's paper set is computed in blocks of seeds and committed as it goes (``m
 shows its progress) while the notebooks show the previous one; once all 30 trials of every
 configuration are stored this becomes the new version and the notebooks are re-executed on
 it. Until then no notebook computes a paper trial. 0.2.0's and 0.3.0's sets were completed in
-this way (the 0.1.0 and 0.2.0 sets stay stored and readable: ``-p version '0.2.0'``)."""
+this way (the 0.1.0, 0.2.0 and 0.3.0 sets stay stored and readable: ``-p version '0.2.0'``)."""
 
 _V = {"version": SHOWN_VERSION, "preset": "paper"}
 
