@@ -223,13 +223,14 @@ FIGURE_LABELS: dict[str, list[str]] = {
 """The configurations shown in each learning-curve figure of the paper."""
 
 
-SHOWN_VERSION = "0.3.0"
+SHOWN_VERSION = "0.3.1"
 """The result set the committed notebooks show: the newest complete paper set. A new
 version's paper set is computed in blocks of seeds and committed as it goes (``mbmf status``
 shows its progress) while the notebooks show the previous one; once all 30 trials of every
 configuration are stored this becomes the new version and the notebooks are re-executed on
-it. Until then no notebook computes a paper trial. 0.2.0's and 0.3.0's sets were completed in
-this way (the 0.1.0, 0.2.0 and 0.3.0 sets stay stored and readable: ``-p version '0.2.0'``)."""
+it. Until then no notebook computes a paper trial. 0.2.0's, 0.3.0's and 0.3.1's sets were
+completed in this way (the 0.1.0, 0.2.0 and 0.3.0 sets stay stored and readable:
+``-p version '0.2.0'``)."""
 
 _V = {"version": SHOWN_VERSION, "preset": "paper"}
 
@@ -245,7 +246,7 @@ FIGURES: dict[str, dict] = {
     "table1": {**_V, "task": "point-mass", "iterations": 25, "seed": 0},
     "table2": {**_V, "task": "arm-push", "iterations": 20, "seed": 0},
     "presets": {"version": "0.1.0", "compare": "fast", "seed": 0},
-    "beyond": {**_V, "seed": 0, "refit_z": 5},
+    "beyond": {"version": "0.3.0", "preset": "paper", "seed": 0, "refit_z": 5},
     "bias": {
         "version": "0.3.0",
         "preset": "paper",
@@ -261,7 +262,10 @@ which ``mbmf reproduce`` uses instead. ``presets`` shows version 0.1.0's set (th
 preset against the paper's settings), not recomputed later. ``bias`` shows the model-bias
 study at 0.3.0 on its twenty design seeds (100-119, :data:`mbmf.bias.BIAS_TRIALS`; the
 README, "Result sets"); it names 0.3.0 so that a later version's shown set does not make it
-a computation."""
+a computation. ``beyond`` (MBMF with F=auto and with the distribution prior, against the
+paper's MBMF and MB on the 30 paper seeds) likewise shows 0.3.0's trials, all stored; at
+0.3.1 its 120 trials would be computed anew (0.3.0's took 2.26 core-hours by their
+``compute_seconds``), which is left for a later stop."""
 
 
 # ------------------------------------------------------------------ the optimal policy
