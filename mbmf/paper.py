@@ -264,8 +264,9 @@ study at 0.3.0 on its twenty design seeds (100-119, :data:`mbmf.bias.BIAS_TRIALS
 README, "Result sets"); it names 0.3.0 so that a later version's shown set does not make it
 a computation. ``beyond`` (MBMF with F=auto and with the distribution prior, against the
 paper's MBMF and MB on the 30 paper seeds) likewise shows 0.3.0's trials, all stored; at
-0.3.1 its 120 trials would be computed anew (0.3.0's took 2.26 core-hours by their
-``compute_seconds``), which is left for a later stop."""
+0.3.1 its 120 trials are computed anew, in blocks of seeds committed as they finish
+(``scripts/sweep_by_seed.py --set beyond``; 0.3.0's took 2.26 core-hours by their
+``compute_seconds``); once all are stored this can name :data:`SHOWN_VERSION` again."""
 
 
 # ------------------------------------------------------------------ the optimal policy
